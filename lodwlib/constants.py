@@ -1,0 +1,23 @@
+"""Physical constants and named numerical tolerances used across lodwlib."""
+
+from __future__ import annotations
+
+__all__ = [
+    "DURATION_TOL",
+    "GRAVITY",
+    "INTERVAL_TOL",
+    "SHIFT_TOL",
+]
+
+#: Gravitational acceleration (m/s^2); gravity is ``-GRAVITY * e3`` in the world frame.
+GRAVITY: float = 9.81
+
+#: Absolute tolerance (s) when comparing a ruckig duration with the requested one:
+#: a target is reachable in exactly ``T`` iff ruckig's duration is ``<= T + DURATION_TOL``.
+DURATION_TOL: float = 1e-9
+
+#: Absolute tolerance (m) on the ends of a reachable position interval found by bisection.
+INTERVAL_TOL: float = 1e-7
+
+#: Tolerance (m, m/s) for property checks of the transformation rule.
+SHIFT_TOL: float = 1e-9

@@ -1,0 +1,25 @@
+"""Exception hierarchy of lodwlib.
+
+Every error raised on purpose by lodwlib derives from :class:`LodwError`, so a
+caller can catch the library's errors in one place.  Invalid arguments raise
+:class:`InvalidInputError`, which is also a :class:`ValueError`.
+"""
+
+from __future__ import annotations
+
+__all__ = ["InvalidInputError", "LibraryError", "LodwError"]
+
+
+class LodwError(Exception):
+    """Base class of all lodwlib errors."""
+
+
+class InvalidInputError(LodwError, ValueError):
+    """An argument is malformed (shape, NaN/inf) or outside its accepted range.
+
+    The message names the argument and the accepted range.
+    """
+
+
+class LibraryError(LodwError):
+    """A LODW library file is missing, unreadable or inconsistent."""

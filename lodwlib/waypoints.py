@@ -1,0 +1,249 @@
+"""Algorithm 1: local optimal dexterous waypoints (LODW) by trajectory scan.
+
+For a target ``x_T`` (eq. 1 at a canonical surface position and velocity),
+hover states on the normal side of the surface are planned to the target
+(ruckig, synchronised), with the time-optimal duration and longer ones
+(``ScanSpec.duration_factors``).  Each trajectory's state at ``T_f - T`` is a
+candidate (reachable by construction); the candidate of highest expected
+cover rate (Definition 3) is the LODW, and the search repeats with it as the
+new target, ``N`` times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _ruckig
+from ._validation import as_finite_array, as_finite_float
+from .config import ScanSpec, Uncertainty, VehicleLimits
+from .cover import _batch_probability, exact_probability
+from .dynamics import surface_frame, terminal_state
+from .errors import InvalidInputError, LodwError
+
+__all__ = ["LodwSequence", "NoFeasibleWaypointError", "compute_lodws"]
+
+#: Decimal places kept when ranking candidates, so that rounding noise of
+#: ~1e-16 (e.g. after shifting the surface) cannot reorder exact ties.
+RANK_DECIMALS = 12
+
+
+class NoFeasibleWaypointError(LodwError):
+    """Algorithm 1 found no feasible candidate for some link of the chain."""
+
+    def __init__(self, link: int, message: str) -> None:
+        super().__init__(message)
+        self.link = link
+
+
+@dataclass(frozen=True)
+class LodwSequence:
+    """A LODW chain for one surface (result of :func:`compute_lodws`).
+
+    Attributes
+    ----------
+    states : (N+1, 9)
+        ``states[0]`` is the target (eq. 1); ``states[k]`` the waypoint ``k``
+        segments of ``segment_time`` before it.
+    cover : (N+1,)
+        ``cover[k]`` is the expected cover rate of ``states[k]`` towards
+        ``states[k-1]`` over ``segment_time`` (``cover[0] = 1``).
+    target : (9,)
+        ``states[0]``.
+    segment_time : s
+    surface_position, surface_velocity : (3,)
+        The (canonical) surface contact point and velocity the chain is for.
+    inclination : rad
+    candidates, feasible : (N,) int
+        Per link: candidates scanned, and those that were valid (trajectory
+        found, long enough, above the ground).
+    fallback : (N,) int
+        Per link: candidates whose cover rate needed the oracle fallback
+        (evaluated only for candidates that could still win).
+    extrapolated : bool
+        Set by a library lookup outside its grid (always ``False`` here).
+    cells : tuple
+        Library cells a lookup blended (empty here).
+    """
+
+    states: np.ndarray
+    cover: np.ndarray
+    segment_time: float
+    surface_position: np.ndarray
+    surface_velocity: np.ndarray
+    inclination: float
+    candidates: np.ndarray
+    feasible: np.ndarray
+    fallback: np.ndarray
+    extrapolated: bool = False
+    cells: tuple = field(default=())
+
+    @property
+    def target(self) -> np.ndarray:
+        """The target state ``states[0]``, shape ``(9,)``."""
+        return self.states[0]
+
+    @property
+    def n_waypoints(self) -> int:
+        """``N``."""
+        return self.states.shape[0] - 1
+
+
+def _hover_states(target: np.ndarray, z_s: np.ndarray, spec: ScanSpec, limits: VehicleLimits) -> np.ndarray:
+    """Hover states ``(H, 9)`` on the normal side of the surface, relative to ``target``."""
+    off = spec.hover_offsets
+    keep = (off @ z_s >= spec.min_normal_distance) & (target[2] + off[:, 2] >= limits.min_height)
+    off = off[keep]
+    out = np.zeros((off.shape[0], 9))
+    out[:, 0:3] = target[0:3] + off
+    out[:, 3:6] = np.asarray(spec.surface_velocity) + np.asarray(spec.hover_relative_velocity)
+    return out
+
+
+def _scan(target: np.ndarray, hovers: np.ndarray, spec: ScanSpec, limits: VehicleLimits) -> tuple[np.ndarray, int]:
+    """Candidates ``(C, 9)``: states at ``T_f - T`` of the scanned trajectories; and the count tried."""
+    T = spec.segment_time
+    out = []
+    tried = 0
+    for h in hovers:
+        fastest = _ruckig.plan(h, target, limits)
+        for factor in spec.duration_factors:
+            tried += 1
+            if fastest is None:
+                continue
+            traj = fastest if factor == 1.0 else _ruckig.plan(h, target, limits, factor * fastest.duration)
+            if traj is None or traj.duration < T:
+                continue
+            if traj.position_extrema[2].min < limits.min_height:
+                continue
+            p, v, a = traj.at_time(traj.duration - T)
+            out.append(p + v + a)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 9), tried
+
+
+def _select(cands: np.ndarray, target: np.ndarray, T: float, lim: VehicleLimits,
+            unc: Uncertainty) -> tuple[int | None, float, int]:
+    """Index and value of the candidate of highest expected cover rate.
+
+    Branch and bound: the fast values are exact where certified and upper
+    bounds elsewhere, so candidates are visited by decreasing bound and only
+    those that could still win get the exact (oracle) value.  The winner must
+    also be confirmed by the oracle ``reachable(candidate, target, T)``.
+    Returns ``(index, value, number of oracle fallbacks)``.
+    """
+    bound, exact = _batch_probability(cands, target, T, lim, unc, tracking=True, lazy=True)
+    order = np.argsort(-np.round(bound, RANK_DECIMALS), kind="stable")
+    best, best_val, n_exact = None, -1.0, 0
+    for j in order:
+        if np.round(bound[j], RANK_DECIMALS) <= np.round(best_val, RANK_DECIMALS):
+            break
+        val = float(bound[j])
+        if not exact[j]:
+            val = exact_probability(cands[j], target, T, lim, unc, tracking=True)
+            n_exact += 1
+        if np.round(val, RANK_DECIMALS) > np.round(best_val, RANK_DECIMALS) and _ruckig.state_reachable(
+            cands[j], target, T, lim
+        ):
+            best, best_val = int(j), val
+    return best, best_val, n_exact
+
+
+def compute_lodws(
+    height: float,
+    inclination: float,
+    spec: ScanSpec | None = None,
+    *,
+    limits: VehicleLimits | None = None,
+    uncertainty: Uncertainty | None = None,
+    horizontal_position: object = (0.0, 0.0),
+) -> LodwSequence:
+    """Algorithm 1: the LODW chain for a surface at ``height`` and ``inclination``.
+
+    Parameters
+    ----------
+    height : m
+        World z of the surface's contact point; must leave the terminal
+        centroid above the ground clearance.
+    inclination : rad
+        ``phi_s`` in ``[0, pi/2]``.
+    spec : ScanSpec, optional
+        Segment time, number of waypoints, hover grid, scanned durations and
+        eq. (1) parameters; the canonical surface velocity comes from it and
+        the canonical horizontal position is ``horizontal_position``.
+    limits, uncertainty : optional
+        Defaults :class:`VehicleLimits()`, :class:`Uncertainty()`.
+    horizontal_position : (2,) m
+        World ``(x, y)`` of the contact point (default the origin).  The hover
+        grid moves with the surface, so the chain moves by exactly this offset.
+
+    Returns
+    -------
+    LodwSequence
+
+    Raises
+    ------
+    InvalidInputError
+        Bad arguments, or a terminal acceleration ``g Z_s - g e3`` outside the box.
+    NoFeasibleWaypointError
+        Some link has no feasible candidate.
+
+    Notes
+    -----
+    Deterministic for given settings.  Candidates are ranked by the fast
+    expected cover rate; the winner is confirmed with the ruckig oracle
+    (``reachable(states[k], states[k-1], T)``) and the next best is taken if
+    it is not confirmed (a time-optimal candidate sits on the reachable set's
+    boundary, where rounding decides).
+    """
+    spec = spec if spec is not None else ScanSpec()
+    lim = limits if limits is not None else VehicleLimits()
+    unc = uncertainty if uncertainty is not None else Uncertainty()
+    for name, obj, cls in (("spec", spec, ScanSpec), ("limits", lim, VehicleLimits), ("uncertainty", unc, Uncertainty)):
+        if not isinstance(obj, cls):
+            raise InvalidInputError(f"{name} must be a {cls.__name__}, got {type(obj).__name__}")
+    h = as_finite_float(height, "height", -1e4, 1e4)
+    phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
+    xy = as_finite_array(horizontal_position, "horizontal_position", (2,))
+    p_s = np.array([xy[0], xy[1], h])
+    v_s = np.asarray(spec.surface_velocity, dtype=np.float64)
+    target = terminal_state(p_s, v_s, phi, spec)
+    if target[2] < lim.min_height:
+        raise InvalidInputError(
+            f"height must put the terminal centroid above ground_height + ground_clearance "
+            f"= {lim.min_height:g} m; got height {h:g} m (centroid z {target[2]:g} m)"
+        )
+    if not lim.perch_acceleration_ok(phi):
+        raise InvalidInputError(
+            f"inclination {phi:g} rad needs terminal acceleration {target[6:9].round(3).tolist()} m/s^2, "
+            "outside the acceleration limits"
+        )
+    z_s, _ = surface_frame(phi)
+    T = spec.segment_time
+    states = [target]
+    cover = [1.0]
+    n_cand, n_feas, n_fb = [], [], []
+    for link in range(1, spec.n_waypoints + 1):
+        tgt = states[-1]
+        cands, tried = _scan(tgt, _hover_states(tgt, z_s, spec, lim), spec, lim)
+        n_cand.append(tried)
+        n_feas.append(cands.shape[0])
+        if cands.shape[0] == 0:
+            raise NoFeasibleWaypointError(link, f"no feasible candidate for waypoint {link} "
+                                                f"(height {h:g} m, inclination {phi:g} rad)")
+        chosen, value, n_exact = _select(cands, tgt, T, lim, unc)
+        n_fb.append(n_exact)
+        if chosen is None:
+            raise NoFeasibleWaypointError(link, f"no candidate for waypoint {link} confirmed reachable")
+        states.append(cands[chosen])
+        cover.append(value)
+    st = np.asarray(states)
+    cv = np.asarray(cover)
+    for arr in (st, cv):
+        arr.flags.writeable = False
+    return LodwSequence(
+        states=st, cover=cv, segment_time=T, surface_position=p_s, surface_velocity=v_s.copy(),
+        inclination=phi, candidates=np.asarray(n_cand), feasible=np.asarray(n_feas),
+        fallback=np.asarray(n_fb),
+    )
