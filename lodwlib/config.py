@@ -108,8 +108,10 @@ class VehicleLimits(_Settings):
     ~2.8 m/s^2 in y and 3.4 m/s^2 in z (:meth:`perch_acceleration_ok` checks
     this for any inclination).  12 m/s^2 in y is below the thrust limit
     (``sqrt(24.5^2 - 9.81^2) = 22`` m/s^2 sideways at zero vertical acceleration).
-    The jerk bound 40 m/s^3 corresponds to a body rate of ~3 rad/s at 1.3 g of
-    thrust, a modest manoeuvre; the speed bounds exceed the 3 m/s car plus the
+    The jerk bound 60 m/s^3 is a body rate of ~5 rad/s at 1.2 g of thrust
+    (below ``max_body_rate``); ``scripts/bench_cover.py`` shows why it and
+    ``T = 0.5`` s were chosen (at 40 m/s^3 the first link's best expected cover
+    rate is 0.03, at 60 it is 0.4).  The speed bounds exceed the 3 m/s car plus the
     ~1.5 m/s approach.  The box limits are what the reachability oracle enforces
     exactly; thrust-norm and body-rate limits couple the axes and are only
     post-checked.
@@ -118,7 +120,7 @@ class VehicleLimits(_Settings):
     max_velocity: Vec3 = (6.0, 8.0, 6.0)
     max_acceleration: Vec3 = (12.0, 12.0, 10.0)
     min_acceleration: Vec3 = (-12.0, -12.0, -GRAVITY)
-    max_jerk: Vec3 = (40.0, 40.0, 40.0)
+    max_jerk: Vec3 = (60.0, 60.0, 60.0)
     ground_height: float = 0.0
     ground_clearance: float = 0.15
     thrust_to_weight: float = 2.5

@@ -260,11 +260,15 @@ class IntervalTable:
         dmin = (1 - w) * self.dv_min[i] + w * self.dv_min[i + 1]
         dmax = (1 - w) * self.dv_max[i] + w * self.dv_max[i + 1]
         feasible = (dv >= dmin) & (dv <= dmax)
+        # edge-aligned blending: both rows are read at the same relative position
+        # u across their feasible dv range, so the interval closes at the edges
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.clip(np.where(dmax > dmin, (dv - dmin) / (dmax - dmin), 0.0), 0.0, 1.0)
         res = []
         for curve in (self.lower, self.upper):
             acc = [np.zeros(a0.shape) for _ in range(3)]
             for row, wr in ((i, 1.0 - w), (i + 1, w)):
-                d = np.clip(dv, self.dv_min[row], self.dv_max[row])
+                d = self.dv_min[row] + u * np.maximum(self.dv_max[row] - self.dv_min[row], 0.0)
                 k0, k1, t = _curve_locate(curve[0], row, d)
                 for n, arr in enumerate(curve[1:]):
                     acc[n] += wr * (arr[row, k0] + t * (arr[row, k1] - arr[row, k0]))
@@ -294,6 +298,8 @@ def _curve_locate(f: np.ndarray, row: np.ndarray, x: np.ndarray) -> tuple[np.nda
 TABLE_ROWS = 121
 #: Samples of the line offset per row and boundary curve.
 TABLE_SAMPLES = 193
+#: Samples of the coarse pass that locates each curve's active range of ``c``.
+TABLE_COARSE = 49
 #: How far (m/s^2) the table's ``a0`` rows extend beyond the acceleration box.
 TABLE_A0_MARGIN = 3.0
 
@@ -310,11 +316,23 @@ def interval_table(T: float, J: float, amin: float, amax: float, aT: float) -> I
     Fmin, _, _, gap = _integrals(a0g, aTa, np.full(a0g.shape, -1e300), T, J, amin, amax, True)
     Fmax = _integrals(a0g, aTa, np.full(a0g.shape, 1e300), T, J, amin, amax, True)[0]
     ok = (gap >= -_ENVELOPE_TOL) & (amin <= aT <= amax)
-    s = np.linspace(0.0, 1.0, TABLE_SAMPLES)
+    coarse = np.linspace(0.0, 1.0, TABLE_COARSE)
+    fine = 0.5 * (1.0 - np.cos(np.pi * np.linspace(0.0, 1.0, TABLE_SAMPLES)))
     curves = []
     for upper in (True, False):
         c_lo, c_hi = _c_bracket(a0g, T, J, amin, amax, upper)
-        c = c_lo[:, None] + s[None, :] * (c_hi - c_lo)[:, None]
+        # coarse pass: the c range where int a moves from dv_min to dv_max
+        c = c_lo[:, None] + coarse[None, :] * (c_hi - c_lo)[:, None]
+        F = _integrals(np.broadcast_to(a0g[:, None], c.shape), np.broadcast_to(aTa[:, None], c.shape),
+                       c, T, J, amin, amax, upper)[0]
+        span = np.maximum(Fmax - Fmin, 1e-300)[:, None]
+        k_a = np.maximum(np.sum(F <= Fmin[:, None] + 1e-12 * span, axis=1) - 1, 0)
+        k_b = np.minimum(TABLE_COARSE - np.sum(F >= Fmax[:, None] - 1e-12 * span, axis=1), TABLE_COARSE - 1)
+        k_b = np.maximum(k_b, k_a + 1)
+        rows = np.arange(a0g.size)
+        c_a, c_b = c[rows, k_a], c[rows, np.minimum(k_b, TABLE_COARSE - 1)]
+        # fine pass, clustered at both ends where the interval opens and closes
+        c = c_a[:, None] + fine[None, :] * (c_b - c_a)[:, None]
         A0 = np.broadcast_to(a0g[:, None], c.shape)
         AT = np.broadcast_to(aTa[:, None], c.shape)
         F, G, _, _, vmax, vmin = _integrals(A0, AT, c, T, J, amin, amax, upper, extremes=True)

@@ -28,6 +28,9 @@ __all__ = ["LodwSequence", "NoFeasibleWaypointError", "compute_lodws"]
 #: Decimal places kept when ranking candidates, so that rounding noise of
 #: ~1e-16 (e.g. after shifting the surface) cannot reorder exact ties.
 RANK_DECIMALS = 12
+#: The selected candidate is within this of the best expected cover rate: the
+#: branch and bound stops once no remaining upper bound beats the best by more.
+SELECT_TOL = 1e-6
 
 
 class NoFeasibleWaypointError(LodwError):
@@ -137,7 +140,7 @@ def _select(cands: np.ndarray, target: np.ndarray, T: float, lim: VehicleLimits,
     order = np.argsort(-np.round(bound, RANK_DECIMALS), kind="stable")
     best, best_val, n_exact = None, -1.0, 0
     for j in order:
-        if np.round(bound[j], RANK_DECIMALS) <= np.round(best_val, RANK_DECIMALS):
+        if bound[j] <= best_val + SELECT_TOL:
             break
         val = float(bound[j])
         if not exact[j]:

@@ -1,0 +1,1 @@
+"""The ``lodw`` command-line tool (installed as the package ``lodw_cli``)."""
