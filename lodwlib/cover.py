@@ -146,7 +146,7 @@ def _fast_axis(ax: _Axis, mu0: np.ndarray, sd0: np.ndarray) -> tuple[np.ndarray,
     sd_dv = math.sqrt(var_dv)
     if sd_dv > 0:
         rho = cov / var_dv
-        sd_p = math.sqrt(max(var_dp - cov * cov / var_dv, 0.0))
+        sd_p = math.sqrt(max(float(var_dp - cov * cov / var_dv), 0.0))
         g = table.a0_grid
         xi = (np.clip(a0, g[0], g[-1]) - g[0]) / (g[1] - g[0])
         ii = np.minimum(xi.astype(np.intp), g.size - 2)
@@ -161,7 +161,7 @@ def _fast_axis(ax: _Axis, mu0: np.ndarray, sd0: np.ndarray) -> tuple[np.ndarray,
         wv = half[..., None] * _GL_W * np.exp(-0.5 * z * z) / (sd_dv * math.sqrt(2.0 * math.pi))
         mu_p = m_dp[:, None, None] + rho * (dv - m_dv[:, None, None])
     else:
-        sd_p = math.sqrt(max(var_dp, 0.0))
+        sd_p = math.sqrt(max(float(var_dp), 0.0))
         dv = np.broadcast_to(m_dv[:, None, None], (M, A, 1))
         wv = np.ones((M, A, 1))
         mu_p = np.broadcast_to(m_dp[:, None, None], dv.shape)

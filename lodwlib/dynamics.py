@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from ._validation import as_finite_array, as_finite_float, as_state, as_vector3
+from ._validation import as_finite_array, as_finite_float, as_positive_float, as_state, as_vector3
 from .config import ScanSpec
 from .constants import GRAVITY
 from .errors import InvalidInputError
@@ -103,7 +103,7 @@ def transform_waypoints(
     old_target, new_target : (9,)
         The target the chain was computed for and the new one.
     segment_time : s
-        ``T``.
+        ``T``, in ``(0, 10]``.
 
     Returns
     -------
@@ -126,9 +126,7 @@ def transform_waypoints(
         raise InvalidInputError("states must hold at least one state (the target)")
     old = as_state(old_target, "old_target")
     new = as_state(new_target, "new_target")
-    t = as_finite_float(segment_time, "segment_time")
-    if t <= 0.0:
-        raise InvalidInputError(f"segment_time must be > 0, got {t:g}")
+    t = as_positive_float(segment_time, "segment_time", 10.0)
     d = new - old
     dp, dv, da = d[0:3], d[3:6], d[6:9]
     k = np.arange(arr.shape[0], dtype=np.float64)[:, None] * t  # (N+1, 1): elapsed k T

@@ -27,10 +27,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 
+from cover_cases import make_cases  # noqa: E402
+
 import lodwlib  # noqa: E402
 from lodwlib import intervals  # noqa: E402
 from lodwlib.cover import _batch_probability  # noqa: E402
-from cover_cases import make_cases  # noqa: E402
 
 
 def accuracy(n_cases: int, samples: int) -> None:
@@ -109,7 +110,8 @@ def lodws_time(quick: bool) -> None:
                 print(f"  height {h:4.2f} m, {d:4.0f} deg: {times[-1]:6.2f} s, invalid cell: {exc}")
                 continue
             times.append(time.perf_counter() - t0)
-            print(f"  height {h:4.2f} m, {d:4.0f} deg: {times[-1]:6.2f} s, cover {np.array2string(seq.cover[1:], precision=3)}, "
+            cov = np.array2string(seq.cover[1:], precision=3)
+            print(f"  height {h:4.2f} m, {d:4.0f} deg: {times[-1]:6.2f} s, cover {cov}, "
                   f"fallbacks {seq.fallback.tolist()}")
     mean = float(np.mean(times))
     print(f"  mean {mean:.2f} s, max {max(times):.2f} s per cell; 150 cells on 2 cores ~ {150 * mean / 2 / 60:.1f} min "

@@ -54,7 +54,8 @@ def make_cases(n: int, seed: int = 2026) -> list[Case]:
         if kind == "ground":
             limits = limits.replace(ground_clearance=float(rng.uniform(0.0, 0.1)))
         hover = np.zeros(9)
-        hover[0:3] = target[0:3] + [0.0, -rng.uniform(0.5, 3.0), rng.uniform(-0.2, 1.0) if kind != "ground" else rng.uniform(-0.3, 0.4)]
+        dz = rng.uniform(-0.2, 1.0) if kind != "ground" else rng.uniform(-0.3, 0.4)
+        hover[0:3] = target[0:3] + [0.0, -rng.uniform(0.5, 3.0), dz]
         hover[3:6] = v_s
         if hover[2] < limits.min_height:
             continue

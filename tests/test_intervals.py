@@ -57,7 +57,8 @@ def test_random_jerk_profiles_stay_inside_interval() -> None:
         dv = np.sum(0.5 * (a[1:] + a[:-1]) * dt)
         t = np.linspace(0, T, steps + 1)
         w = T - t
-        dp = np.sum(dt / 6 * (w[:-1] * a[:-1] + 4 * (T - 0.5 * (t[1:] + t[:-1])) * 0.5 * (a[1:] + a[:-1]) + w[1:] * a[1:]))
+        mid = 4 * (T - 0.5 * (t[1:] + t[:-1])) * 0.5 * (a[1:] + a[:-1])
+        dp = np.sum(dt / 6 * (w[:-1] * a[:-1] + mid + w[1:] * a[1:]))
         lo, hi, f = position_interval(a0, a[-1], dv, T, J, AMIN, AMAX)
         assert f
         assert lo - 1e-9 <= dp <= hi + 1e-9
