@@ -147,12 +147,7 @@ def _fast_axis(ax: _Axis, mu0: np.ndarray, sd0: np.ndarray) -> tuple[np.ndarray,
     if sd_dv > 0:
         rho = cov / var_dv
         sd_p = math.sqrt(max(float(var_dp - cov * cov / var_dv), 0.0))
-        g = table.a0_grid
-        xi = (np.clip(a0, g[0], g[-1]) - g[0]) / (g[1] - g[0])
-        ii = np.minimum(xi.astype(np.intp), g.size - 2)
-        w = xi - ii
-        dmin = (1 - w) * table.dv_min[ii] + w * table.dv_min[ii + 1]
-        dmax = (1 - w) * table.dv_max[ii] + w * table.dv_max[ii + 1]
+        dmin, dmax, _, _ = table.dv_range(a0)
         d_lo = np.maximum(dmin, m_dv[:, None] - WINDOW_SIGMA * sd_dv)
         d_hi = np.minimum(dmax, m_dv[:, None] + WINDOW_SIGMA * sd_dv)
         half = np.maximum(d_hi - d_lo, 0.0) * 0.5
@@ -389,11 +384,17 @@ def _montecarlo(x0: np.ndarray, target: np.ndarray, T: float, lim: VehicleLimits
     return hits / n
 
 
-def _check_method(method: str, samples: int) -> None:
+def _rate(x0: object, target: object, T: object, limits: VehicleLimits | None, uncertainty: Uncertainty | None,
+          method: str, samples: int, seed: int, tracking: bool) -> float:
+    """Shared body of :func:`cover_rate` and :func:`expected_cover_rate`."""
+    x, tgt, t, lim, unc = _check_common(x0, target, T, limits, uncertainty)
     if method not in ("fast", "montecarlo"):
         raise InvalidInputError(f"method must be 'fast' or 'montecarlo', got {method!r}")
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise InvalidInputError(f"samples must be a positive integer, got {samples!r}")
+    if method == "montecarlo":
+        return _montecarlo(x, tgt, t, lim, unc, tracking, samples, seed)
+    return exact_probability(x, tgt, t, lim, unc, tracking)
 
 
 def cover_rate(
@@ -429,11 +430,7 @@ def cover_rate(
     float
         Probability in ``[0, 1]``.
     """
-    x, tgt, t, lim, unc = _check_common(x0, target, T, limits, uncertainty)
-    _check_method(method, samples)
-    if method == "montecarlo":
-        return _montecarlo(x, tgt, t, lim, unc, False, samples, seed)
-    return exact_probability(x, tgt, t, lim, unc, tracking=False)
+    return _rate(x0, target, T, limits, uncertainty, method, samples, seed, tracking=False)
 
 
 def expected_cover_rate(
@@ -452,8 +449,4 @@ def expected_cover_rate(
     Same parameters as :func:`cover_rate`; ``Sigma_0 = diag(tracking_std^2)``.
     This is what Algorithm 1 maximises.
     """
-    x, tgt, t, lim, unc = _check_common(x0, target, T, limits, uncertainty)
-    _check_method(method, samples)
-    if method == "montecarlo":
-        return _montecarlo(x, tgt, t, lim, unc, True, samples, seed)
-    return exact_probability(x, tgt, t, lim, unc, tracking=True)
+    return _rate(x0, target, T, limits, uncertainty, method, samples, seed, tracking=True)

@@ -247,18 +247,27 @@ class IntervalTable:
         """Start accelerations covered by the table (m/s^2)."""
         return float(self.a0_grid[0]), float(self.a0_grid[-1])
 
-    def lookup(self, a0: object, dv: object) -> IntervalLookup:
-        """Interpolated interval at broadcast ``a0`` (m/s^2), ``dv`` (m/s).
+    def dv_range(self, a0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Feasible ``dv`` range at ``a0`` (interpolated), with the row index and weight used.
 
-        ``a0`` outside :attr:`a0_range` is clamped; callers check the range.
+        Returns ``(dv_min, dv_max, row, weight)``: ``a0`` lies between rows
+        ``row`` and ``row + 1`` at fraction ``weight`` (clamped to the table).
         """
-        a0, dv = np.broadcast_arrays(np.asarray(a0, dtype=np.float64), np.asarray(dv, dtype=np.float64))
         g = self.a0_grid
         x = (np.clip(a0, g[0], g[-1]) - g[0]) / (g[1] - g[0])
         i = np.minimum(x.astype(np.intp), g.size - 2)
         w = x - i
         dmin = (1 - w) * self.dv_min[i] + w * self.dv_min[i + 1]
         dmax = (1 - w) * self.dv_max[i] + w * self.dv_max[i + 1]
+        return dmin, dmax, i, w
+
+    def lookup(self, a0: object, dv: object) -> IntervalLookup:
+        """Interpolated interval at broadcast ``a0`` (m/s^2), ``dv`` (m/s).
+
+        ``a0`` outside :attr:`a0_range` is clamped; callers check the range.
+        """
+        a0, dv = np.broadcast_arrays(np.asarray(a0, dtype=np.float64), np.asarray(dv, dtype=np.float64))
+        dmin, dmax, i, w = self.dv_range(a0)
         feasible = (dv >= dmin) & (dv <= dmax)
         # edge-aligned blending: both rows are read at the same relative position
         # u across their feasible dv range, so the interval closes at the edges

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import ruckig
+from ruckig_ref import input_3dof
 
 import lodwlib
 from lodwlib import VehicleLimits, reachable
@@ -17,14 +18,7 @@ A[3:6, 6:9] = np.eye(3)
 
 def _direct(x0: np.ndarray, xT: np.ndarray, T: float, lim: VehicleLimits) -> bool:
     """Reference: one synchronised 3-DoF ruckig problem with minimum_duration = T."""
-    otg, inp, traj = ruckig.Ruckig(3), ruckig.InputParameter(3), ruckig.Trajectory(3)
-    inp.current_position, inp.current_velocity, inp.current_acceleration = x0[0:3], x0[3:6], x0[6:9]
-    inp.target_position, inp.target_velocity, inp.target_acceleration = xT[0:3], xT[3:6], xT[6:9]
-    inp.max_velocity = list(lim.max_velocity)
-    inp.max_acceleration = list(lim.max_acceleration)
-    inp.min_acceleration = list(lim.min_acceleration)
-    inp.max_jerk = list(lim.max_jerk)
-    inp.minimum_duration = T
+    otg, inp, traj = input_3dof(x0, xT, lim, T)
     try:
         res = otg.calculate(inp, traj)
     except ruckig.RuckigError:
@@ -42,13 +36,7 @@ def _random_pair(rng: np.random.Generator, lim: VehicleLimits) -> tuple[np.ndarr
     T = float(rng.uniform(0.1, 1.5))
     x0 = np.concatenate([rng.uniform(-2, 2, 3) + [0, 0, 50], rng.uniform(-3, 3, 3), rng.uniform(-6, 6, 3)])
     far = np.concatenate([x0[0:3] + rng.uniform(-4, 4, 3), rng.uniform(-3, 3, 3), rng.uniform(-6, 6, 3)])
-    otg, inp, traj = ruckig.Ruckig(3), ruckig.InputParameter(3), ruckig.Trajectory(3)
-    inp.current_position, inp.current_velocity, inp.current_acceleration = x0[0:3], x0[3:6], x0[6:9]
-    inp.target_position, inp.target_velocity, inp.target_acceleration = far[0:3], far[3:6], far[6:9]
-    inp.max_velocity = list(lim.max_velocity)
-    inp.max_acceleration = list(lim.max_acceleration)
-    inp.min_acceleration = list(lim.min_acceleration)
-    inp.max_jerk = list(lim.max_jerk)
+    otg, inp, traj = input_3dof(x0, far, lim)
     otg.calculate(inp, traj)
     inp.minimum_duration = traj.duration * rng.uniform(1.05, 2.0)
     otg.calculate(inp, traj)

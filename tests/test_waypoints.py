@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import ruckig
+from ruckig_ref import input_3dof
 
 import lodwlib
 from lodwlib import NoFeasibleWaypointError, ScanSpec, VehicleLimits, compute_lodws, expected_cover_rate
@@ -22,14 +23,7 @@ def chain() -> lodwlib.LodwSequence:
 
 
 def _segment(x0: np.ndarray, xT: np.ndarray, T: float, lim: VehicleLimits) -> ruckig.Trajectory:
-    otg, inp, traj = ruckig.Ruckig(3), ruckig.InputParameter(3), ruckig.Trajectory(3)
-    inp.current_position, inp.current_velocity, inp.current_acceleration = x0[0:3], x0[3:6], x0[6:9]
-    inp.target_position, inp.target_velocity, inp.target_acceleration = xT[0:3], xT[3:6], xT[6:9]
-    inp.max_velocity = list(lim.max_velocity)
-    inp.max_acceleration = list(lim.max_acceleration)
-    inp.min_acceleration = list(lim.min_acceleration)
-    inp.max_jerk = list(lim.max_jerk)
-    inp.minimum_duration = T
+    otg, inp, traj = input_3dof(x0, xT, lim, T)
     assert otg.calculate(inp, traj) == ruckig.Result.Working
     return traj
 
