@@ -19,12 +19,12 @@ Gaussian, so conditioning ``dp`` on ``dv`` turns the position integral into
 normal-CDF differences, and what remains is a 2-D quadrature over
 ``(a0, dv)``: Gauss-Hermite in ``a0``, Gauss-Legendre over the feasible part
 of ``dv``.  This ignores velocity limits and the ground, so each candidate and
-axis is first *certified*: every trajectory between any start and end state
-within ``CERTIFY_SIGMA`` standard deviations must stay inside the velocity
-limits and above the ground (for velocity: the extreme velocity changes of the profiles reaching the
-relevant part of each node's interval, tabulated with it; for the ground:
-envelope bounds over the whole duration).  A candidate that
-fails is integrated by the oracle instead (:func:`_oracle_axis`: quasi-random
+axis is first *certified* for states within ``CERTIFY_SIGMA`` standard
+deviations: for velocity, the profiles reaching the relevant part of each
+quadrature node's interval (their extreme velocity changes are tabulated with
+the interval) must stay inside the limits; for the ground, every trajectory
+between such start and end states must stay above it (acceleration-envelope
+bounds).  A candidate that fails is integrated by the oracle instead (:func:`_oracle_axis`: quasi-random
 start/end samples, the position integral done by bisection of the oracle's
 interval and the normal CDF).  The measured error of the fast estimator
 against Monte Carlo is reported in ``docs/numerical-core.md``.

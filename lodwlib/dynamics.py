@@ -90,9 +90,7 @@ def terminal_state(
     return out
 
 
-def transform_waypoints(
-    states: object, old_target: object, new_target: object, segment_time: float
-) -> np.ndarray:
+def transform_waypoints(states: object, old_target: object, new_target: object, T: float) -> np.ndarray:
     """Property 2: move a LODW chain from ``old_target`` to ``new_target``.
 
     Parameters
@@ -102,8 +100,8 @@ def transform_waypoints(
         (``states[0]`` the target itself).
     old_target, new_target : (9,)
         The target the chain was computed for and the new one.
-    segment_time : s
-        ``T``, in ``(0, 10]``.
+    T : s
+        Segment time, in ``(0, 10]``.
 
     Returns
     -------
@@ -126,7 +124,7 @@ def transform_waypoints(
         raise InvalidInputError("states must hold at least one state (the target)")
     old = as_state(old_target, "old_target")
     new = as_state(new_target, "new_target")
-    t = as_positive_float(segment_time, "segment_time", 10.0)
+    t = as_positive_float(T, "T", 10.0)
     d = new - old
     dp, dv, da = d[0:3], d[3:6], d[6:9]
     k = np.arange(arr.shape[0], dtype=np.float64)[:, None] * t  # (N+1, 1): elapsed k T
