@@ -28,7 +28,8 @@ linear with kinks where two of seven lines cross, so the integrals are exact
 
 :class:`IntervalTable` tabulates ``lo`` and ``hi`` over ``(a0, dv)`` for one
 ``(T, J, amin, amax, aT)``, which is what every cover-rate evaluation of one
-chain link needs; entries are exact to ~1e-12 m and lookups are bilinear.
+chain link needs; its samples are exact and lookups interpolate linearly
+(99th-percentile error 5e-5 m, see ``docs/numerical-core.md``).
 The ruckig oracle agrees with these ends (``tests/test_intervals.py``).
 """
 
