@@ -95,7 +95,3 @@ def compute(height: float, inclination_deg: float, config: str | None, as_json: 
     click.echo("(t is relative to impact; cover[k] is the expected cover rate of waypoint k towards k-1)")
 
 
-def main() -> None:  # pragma: no cover - console entry point alias
-    cli()
-
-

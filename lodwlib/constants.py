@@ -6,7 +6,6 @@ __all__ = [
     "DURATION_TOL",
     "GRAVITY",
     "INTERVAL_TOL",
-    "SHIFT_TOL",
 ]
 
 #: Gravitational acceleration (m/s^2); gravity is ``-GRAVITY * e3`` in the world frame.
@@ -18,6 +17,3 @@ DURATION_TOL: float = 1e-9
 
 #: Absolute tolerance (m) on the ends of a reachable position interval found by bisection.
 INTERVAL_TOL: float = 1e-7
-
-#: Tolerance (m, m/s) for property checks of the transformation rule.
-SHIFT_TOL: float = 1e-9
