@@ -319,6 +319,15 @@ class ScanSpec(_Settings):
         return np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
 
 
+def resolve(value: _T | None, cls: type[_T], name: str) -> _T:
+    """``value``, or ``cls()`` when ``None``; anything else is an :class:`InvalidInputError`."""
+    if value is None:
+        return cls()
+    if not isinstance(value, cls):
+        raise InvalidInputError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    return value
+
+
 _SECTIONS: dict[str, type[_Settings]] = {
     "limits": VehicleLimits,
     "uncertainty": Uncertainty,

@@ -41,7 +41,7 @@ from scipy.stats import qmc
 
 from . import _ruckig
 from ._validation import as_positive_float, as_state
-from .config import Uncertainty, VehicleLimits
+from .config import Uncertainty, VehicleLimits, resolve
 from .constants import INTERVAL_TOL
 from .errors import InvalidInputError
 from .intervals import interval_table, position_interval
@@ -351,13 +351,7 @@ def _check_common(x0: object, target: object, T: object, limits: VehicleLimits |
     x = as_state(x0, "x0")
     tgt = as_state(target, "target")
     t = as_positive_float(T, "T", 10.0)
-    lim = limits if limits is not None else VehicleLimits()
-    unc = uncertainty if uncertainty is not None else Uncertainty()
-    if not isinstance(lim, VehicleLimits):
-        raise InvalidInputError(f"limits must be a VehicleLimits, got {type(lim).__name__}")
-    if not isinstance(unc, Uncertainty):
-        raise InvalidInputError(f"uncertainty must be an Uncertainty, got {type(unc).__name__}")
-    return x, tgt, t, lim, unc
+    return x, tgt, t, resolve(limits, VehicleLimits, "limits"), resolve(uncertainty, Uncertainty, "uncertainty")
 
 
 def _montecarlo(x0: np.ndarray, target: np.ndarray, T: float, lim: VehicleLimits, unc: Uncertainty,

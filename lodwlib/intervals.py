@@ -171,6 +171,14 @@ def _solve(a0: np.ndarray, aT: np.ndarray, dv: np.ndarray, T: float, J: float,
     return out.reshape(shape)
 
 
+def _dv_limits(a0: np.ndarray, aT: np.ndarray, T: float, J: float, amin: float,
+               amax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(dv_min, dv_max, ok)``: the ``int a`` of the envelopes ``Lb``/``Ub``, and whether they are consistent."""
+    Fmin, _, _, gap = _integrals(a0, aT, np.full(a0.shape, -1e300), T, J, amin, amax, True)
+    Fmax = _integrals(a0, aT, np.full(a0.shape, 1e300), T, J, amin, amax, True)[0]
+    return Fmin, Fmax, (gap >= -_ENVELOPE_TOL) & (aT <= amax) & (aT >= amin)
+
+
 def position_interval(a0: object, aT: object, dv: object, T: float, J: float,
                       amin: float, amax: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact reachable interval of ``dp = pT - p0 - v0 T`` (arrays broadcast).
@@ -194,9 +202,8 @@ def position_interval(a0: object, aT: object, dv: object, T: float, J: float,
         Whether any admissible profile joins the accelerations with this ``dv``.
     """
     a0b, aTb, dvb = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (a0, aT, dv)))
-    Fmin, _, _, gap = _integrals(a0b, aTb, np.full(a0b.shape, -1e300), T, J, amin, amax, True)
-    Fmax = _integrals(a0b, aTb, np.full(a0b.shape, 1e300), T, J, amin, amax, True)[0]
-    feasible = (gap >= -_ENVELOPE_TOL) & (aTb <= amax) & (aTb >= amin) & (dvb >= Fmin) & (dvb <= Fmax)
+    Fmin, Fmax, ok = _dv_limits(a0b, aTb, T, J, amin, amax)
+    feasible = ok & (dvb >= Fmin) & (dvb <= Fmax)
     dvc = np.clip(dvb, Fmin, Fmax)
     hi = _solve(a0b, aTb, dvc, T, J, amin, amax, True)
     lo = _solve(a0b, aTb, dvc, T, J, amin, amax, False)
@@ -323,9 +330,7 @@ def interval_table(T: float, J: float, amin: float, amax: float, aT: float) -> I
     """
     a0g = np.linspace(amin - TABLE_A0_MARGIN, amax + TABLE_A0_MARGIN, TABLE_ROWS)
     aTa = np.full(a0g.shape, float(aT))
-    Fmin, _, _, gap = _integrals(a0g, aTa, np.full(a0g.shape, -1e300), T, J, amin, amax, True)
-    Fmax = _integrals(a0g, aTa, np.full(a0g.shape, 1e300), T, J, amin, amax, True)[0]
-    ok = (gap >= -_ENVELOPE_TOL) & (amin <= aT <= amax)
+    Fmin, Fmax, ok = _dv_limits(a0g, aTa, T, J, amin, amax)
     coarse = np.linspace(0.0, 1.0, TABLE_COARSE)
     fine = 0.5 * (1.0 - np.cos(np.pi * np.linspace(0.0, 1.0, TABLE_SAMPLES)))
     curves = []
@@ -337,10 +342,10 @@ def interval_table(T: float, J: float, amin: float, amax: float, aT: float) -> I
                        c, T, J, amin, amax, upper)[0]
         span = np.maximum(Fmax - Fmin, 1e-300)[:, None]
         k_a = np.maximum(np.sum(F <= Fmin[:, None] + 1e-12 * span, axis=1) - 1, 0)
-        k_b = np.minimum(TABLE_COARSE - np.sum(F >= Fmax[:, None] - 1e-12 * span, axis=1), TABLE_COARSE - 1)
-        k_b = np.maximum(k_b, k_a + 1)
+        k_b = TABLE_COARSE - np.sum(F >= Fmax[:, None] - 1e-12 * span, axis=1)
+        k_b = np.minimum(np.maximum(k_b, k_a + 1), TABLE_COARSE - 1)
         rows = np.arange(a0g.size)
-        c_a, c_b = c[rows, k_a], c[rows, np.minimum(k_b, TABLE_COARSE - 1)]
+        c_a, c_b = c[rows, k_a], c[rows, k_b]
         # fine pass, clustered at both ends where the interval opens and closes
         c = c_a[:, None] + fine[None, :] * (c_b - c_a)[:, None]
         A0 = np.broadcast_to(a0g[:, None], c.shape)

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 from . import _ruckig
 from ._validation import as_positive_float, as_state
-from .config import VehicleLimits
-from .errors import InvalidInputError
+from .config import VehicleLimits, resolve
 
 __all__ = ["reachable"]
 
@@ -46,7 +45,4 @@ def reachable(x0: object, x_target: object, T: float, limits: VehicleLimits | No
     x = as_state(x0, "x0")
     xt = as_state(x_target, "x_target")
     t = as_positive_float(T, "T", 10.0)
-    lim = limits if limits is not None else VehicleLimits()
-    if not isinstance(lim, VehicleLimits):
-        raise InvalidInputError(f"limits must be a VehicleLimits, got {type(lim).__name__}")
-    return _ruckig.state_reachable(x, xt, t, lim)
+    return _ruckig.state_reachable(x, xt, t, resolve(limits, VehicleLimits, "limits"))

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import _ruckig
 from ._validation import as_finite_array, as_finite_float
-from .config import ScanSpec, Uncertainty, VehicleLimits
+from .config import ScanSpec, Uncertainty, VehicleLimits, resolve
 from .cover import _batch_probability, exact_probability
 from .dynamics import surface_frame, terminal_state
 from .errors import InvalidInputError, LodwError
@@ -200,12 +200,9 @@ def compute_lodws(
     it is not confirmed (a time-optimal candidate sits on the reachable set's
     boundary, where rounding decides).
     """
-    spec = spec if spec is not None else ScanSpec()
-    lim = limits if limits is not None else VehicleLimits()
-    unc = uncertainty if uncertainty is not None else Uncertainty()
-    for name, obj, cls in (("spec", spec, ScanSpec), ("limits", lim, VehicleLimits), ("uncertainty", unc, Uncertainty)):
-        if not isinstance(obj, cls):
-            raise InvalidInputError(f"{name} must be a {cls.__name__}, got {type(obj).__name__}")
+    spec = resolve(spec, ScanSpec, "spec")
+    lim = resolve(limits, VehicleLimits, "limits")
+    unc = resolve(uncertainty, Uncertainty, "uncertainty")
     h = as_finite_float(height, "height", -1e4, 1e4)
     phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
     xy = as_finite_array(horizontal_position, "horizontal_position", (2,))
