@@ -15,7 +15,9 @@ from typing import Any
 import click
 
 import lodwlib
-from lodwlib import LodwError, ScanSpec, Uncertainty, VehicleLimits
+from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
+from lodwlib._parallel import BACKENDS
+from lodwlib.libspec import PRESETS
 
 __all__ = ["cli"]
 
@@ -46,6 +48,39 @@ class _Group(click.Group):
         return rv
 
 
+def _inclination(value: float) -> float:
+    """Degrees from an ``--inclination-deg`` option to radians, checked."""
+    if not math.isfinite(value) or not 0.0 <= value <= 90.0:
+        raise click.BadParameter(f"must be in [0, 90], got {value:g}", param_hint="--inclination-deg")
+    return math.radians(value)
+
+
+def _chain_json(seq: lodwlib.LodwSequence) -> dict[str, Any]:
+    return {
+        "states": seq.states.tolist(),
+        "cover": seq.cover.tolist(),
+        "segment_time": seq.segment_time,
+        "inclination": seq.inclination,
+        "surface_position": seq.surface_position.tolist(),
+        "surface_velocity": seq.surface_velocity.tolist(),
+        "candidates": seq.candidates.tolist(),
+        "feasible": seq.feasible.tolist(),
+        "extrapolated": seq.extrapolated,
+        "lookup": str(seq.lookup),
+        "cells": [{"index": list(ix), "weight": w} for ix, w in seq.cells],
+    }
+
+
+def _print_chain(seq: lodwlib.LodwSequence, title: str) -> None:
+    click.echo(f"{title}, T = {seq.segment_time:g} s, N = {seq.n_waypoints}")
+    cols = ["k", "t (s)", "px", "py", "pz", "vx", "vy", "vz", "ax", "ay", "az", "cover"]
+    click.echo("".join(f"{c:>9}" for c in cols))
+    for k, (x, c) in enumerate(zip(seq.states, seq.cover, strict=True)):
+        row = [f"{k:>9d}", f"{-k * seq.segment_time:>9.2f}"] + [f"{v:>9.3f}" for v in x] + [f"{c:>9.4f}"]
+        click.echo("".join(row))
+    click.echo("(t is relative to impact; cover[k] is the expected cover rate of waypoint k towards k-1)")
+
+
 def _settings(config: str | None) -> tuple[ScanSpec, VehicleLimits, Uncertainty]:
     if config is None:
         return ScanSpec(), VehicleLimits(), Uncertainty()
@@ -67,31 +102,105 @@ def cli() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def compute(height: float, inclination_deg: float, config: str | None, as_json: bool) -> None:
     """Run Algorithm 1 for one surface and print its LODW chain."""
-    if not math.isfinite(inclination_deg) or not 0.0 <= inclination_deg <= 90.0:
-        raise click.BadParameter(f"must be in [0, 90], got {inclination_deg:g}", param_hint="--inclination-deg")
+    phi = _inclination(inclination_deg)
     spec, limits, unc = _settings(config)
-    seq = lodwlib.compute_lodws(height, math.radians(inclination_deg), spec, limits=limits, uncertainty=unc)
+    seq = lodwlib.compute_lodws(height, phi, spec, limits=limits, uncertainty=unc)
     if as_json:
-        out = {
-            "height": height,
-            "inclination": math.radians(inclination_deg),
-            "segment_time": seq.segment_time,
-            "states": seq.states.tolist(),
-            "cover": seq.cover.tolist(),
-            "surface_position": seq.surface_position.tolist(),
-            "surface_velocity": seq.surface_velocity.tolist(),
-            "candidates": seq.candidates.tolist(),
-            "feasible": seq.feasible.tolist(),
-        }
-        click.echo(json.dumps(out))
+        click.echo(json.dumps({"height": height, **_chain_json(seq)}))
         return
-    click.echo(f"LODW chain: height {height:g} m, inclination {inclination_deg:g} deg, "
-               f"T = {seq.segment_time:g} s, N = {seq.n_waypoints}")
-    cols = ["k", "t (s)", "px", "py", "pz", "vx", "vy", "vz", "ax", "ay", "az", "cover"]
-    click.echo("".join(f"{c:>9}" for c in cols))
-    for k, (x, c) in enumerate(zip(seq.states, seq.cover, strict=True)):
-        row = [f"{k:>9d}", f"{-k * seq.segment_time:>9.2f}"] + [f"{v:>9.3f}" for v in x] + [f"{c:>9.4f}"]
-        click.echo("".join(row))
-    click.echo("(t is relative to impact; cover[k] is the expected cover rate of waypoint k towards k-1)")
+    _print_chain(seq, f"LODW chain: height {height:g} m, inclination {inclination_deg:g} deg")
 
 
+@cli.command()
+@click.option("--config", type=click.Path(dir_okay=False), default=None,
+              help="Library spec TOML ([grid] with height, inclination in rad[, surface_speed]; [scan], "
+                   "[limits], [uncertainty]).")
+@click.option("--preset", type=str, default=None, help="Named spec: " + ", ".join(PRESETS) + ".")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Library file to write (HDF5).")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
+@click.option("--backend", type=click.Choice(BACKENDS), default="loky", show_default=True,
+              help="loky: processes on this machine; dask: a dask.distributed cluster.")
+@click.option("--scheduler", type=str, default=None, help="dask scheduler address (default: a LocalCluster).")
+@click.option("--resume", is_flag=True, help="Continue a killed build from its checkpoints.")
+@click.option("--force", is_flag=True, help="Overwrite an existing output and discard a partial build.")
+@click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
+def build(config: str | None, preset: str | None, out: str, jobs: int, backend: str, scheduler: str | None,
+          resume: bool, force: bool, progress: bool | None) -> None:
+    """Build a LODW library: Algorithm 1 for every grid cell, in parallel, resumable."""
+    if (config is None) == (preset is None):
+        raise click.UsageError("give exactly one of --config FILE.toml and --preset NAME")
+    if resume and force:
+        raise click.UsageError("--resume and --force exclude each other")
+    spec = LibrarySpec.load(config) if config is not None else LibrarySpec.preset(preset)
+    rep = lodwlib.build_library(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
+                                force=force, progress=progress)
+    click.echo(f"built {rep.path}: {rep.cells} cells ({rep.cells - rep.invalid} valid, {rep.invalid} invalid); "
+               f"computed {rep.computed}, reused {rep.reused}, corrupt checkpoints recomputed {rep.corrupt}; "
+               f"{rep.wall_seconds:.1f} s wall, {rep.cell_seconds:.1f} s of cell time")
+
+
+@cli.command()
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def info(file: str | None, as_json: bool) -> None:
+    """Describe a library file (default: the shipped library)."""
+    s = Library.open(file).summary()
+    if as_json:
+        click.echo(json.dumps(s))
+        return
+    click.echo(f"library     {s['path']} ({s['file_bytes'] / 1024:.1f} KiB)")
+    click.echo(f"built       {s['created_utc']} by lodwlib {s['lodwlib_version']}, "
+               f"{s['build_seconds']:.1f} s of cell time")
+    for axis, values in s["grid"].items():
+        shown = [math.degrees(v) for v in values] if axis == "inclination" else values
+        unit = {"height": "m", "inclination": "deg", "surface_speed": "m/s"}[axis]
+        click.echo(f"{axis:<12}{len(values)} values, {shown[0]:g} .. {shown[-1]:g} {unit}: "
+                   + ", ".join(f"{v:g}" for v in shown))
+    invalid = ", ".join(f"{n} {k}" for k, n in s["status_counts"].items() if n and k != "VALID") or "none"
+    click.echo(f"cells       {s['cells']}: {s['valid']} valid, {s['invalid']} invalid ({invalid})")
+    click.echo("blendable   " + ", ".join(f"{a} edges {ok}/{n}" for a, (ok, n) in s["compatible_edges"].items()))
+    click.echo(f"chains      N = {s['n_waypoints']} waypoints, T = {s['segment_time']:g} s")
+    scan = s["spec"]["scan"]
+    click.echo(f"surface     canonical velocity {scan['surface_velocity']} m/s, v_n {scan['normal_speed']:g}, "
+               f"v_tau {scan['tangential_speed']:g} m/s, l {scan['contact_offset']:g} m")
+
+
+@cli.command()
+@click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
+              help="Library file (default: the shipped library).")
+@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
+              help="Detected contact point (m).")
+@click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
+              help="Detected surface velocity (m/s).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def query(library: str | None, inclination_deg: float, surface_position: tuple[float, float, float],
+          surface_velocity: tuple[float, float, float], as_json: bool) -> None:
+    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2)."""
+    phi = _inclination(inclination_deg)
+    lib = Library.open(library)
+    seq = lib.query(surface_position, surface_velocity, phi)
+    if as_json:
+        click.echo(json.dumps({**_chain_json(seq), "library": lib.path}))
+        return
+    where = " ".join(f"{x:g}" for x in surface_position)
+    _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, inclination {inclination_deg:g} deg")
+    cells = "; ".join(f"{list(ix)} w={w:.3f}" for ix, w in seq.cells)
+    note = ", EXTRAPOLATED (clamped to the grid)" if seq.extrapolated else ""
+    click.echo(f"lookup: {seq.lookup}{note}; cells {cells}")
+
+
+@cli.command("plot-library")
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Image to write (PNG, PDF, SVG).")
+@click.option("--inclination-deg", "inclinations", type=float, multiple=True,
+              help="Inclinations to draw (repeatable; default: four across the grid).")
+@click.option("--height", "heights", type=float, multiple=True,
+              help="Heights to draw (repeatable; default: three across the grid).")
+def plot_library(file: str | None, out: str, inclinations: tuple[float, ...], heights: tuple[float, ...]) -> None:
+    """Draw LODW chains in the Y-Z plane with the surface, for several inclinations and heights."""
+    from lodwlib.plotting import plot_library as plot
+
+    phis = [_inclination(d) for d in inclinations] or None
+    plot(Library.open(file), out, inclinations=phis, heights=list(heights) or None)
+    click.echo(f"wrote {out}")

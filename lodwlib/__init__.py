@@ -3,34 +3,49 @@
 Implements Liu et al., "Perching on Moving Inclined Surfaces using Uncertainty
 Tolerant Planner and Thrust Regulation": the reachability oracle and cover
 rates (Definitions 1-3), the transformation rule (Property 2) and the LODW
-search (Algorithm 1).  See ``docs/numerical-core.md``.
+search (Algorithm 1); the LODW library over surface heights and inclinations
+(:func:`build_library`, :class:`Library`).  See ``docs/numerical-core.md`` and
+``docs/library-format.md``.
 """
 
 from __future__ import annotations
 
+from ._version import __version__
+from .build import BuildReport, build_library
 from .config import ScanSpec, Uncertainty, VehicleLimits, load_config, save_config
 from .constants import GRAVITY
 from .cover import cover_rate, expected_cover_rate
 from .dynamics import surface_frame, terminal_state, transform_waypoints, transition_matrix
-from .errors import InvalidInputError, LibraryError, LodwError
+from .errors import BuildError, InvalidInputError, LibraryError, LodwError
+from .libspec import CellStatus, LibrarySpec
+from .library import Library, NoLibraryEntryError, default_library_path
 from .reachability import reachable
-from .waypoints import LodwSequence, NoFeasibleWaypointError, compute_lodws
+from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
 
-__version__ = "0.1.0"
 
 __all__ = [
+    "BuildError",
+    "BuildReport",
+    "CellStatus",
     "GRAVITY",
+    "InfeasibleSurfaceError",
     "InvalidInputError",
+    "Library",
     "LibraryError",
+    "LibrarySpec",
     "LodwError",
     "LodwSequence",
+    "LookupKind",
     "NoFeasibleWaypointError",
+    "NoLibraryEntryError",
     "ScanSpec",
     "Uncertainty",
     "VehicleLimits",
     "__version__",
+    "build_library",
     "compute_lodws",
     "cover_rate",
+    "default_library_path",
     "expected_cover_rate",
     "load_config",
     "reachable",

@@ -335,9 +335,8 @@ _SECTIONS: dict[str, type[_Settings]] = {
 }
 
 
-def save_config(path: str | os.PathLike[str], *settings: _Settings, header: str = "") -> None:
-    """Write settings objects to a TOML file, one table each (atomically)."""
-    tables = {type(s)._table: s.to_dict() for s in settings}
+def write_toml(path: str | os.PathLike[str], tables: Mapping[str, Mapping[str, Any]], header: str = "") -> None:
+    """Write ``{table: {key: value}}`` to a TOML file atomically (temp file, fsync, rename)."""
     text = _toml.dumps(tables, header=header)
     path = os.fspath(path)
     tmp = f"{path}.tmp-{os.getpid()}"
@@ -346,6 +345,11 @@ def save_config(path: str | os.PathLike[str], *settings: _Settings, header: str 
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def save_config(path: str | os.PathLike[str], *settings: _Settings, header: str = "") -> None:
+    """Write settings objects to a TOML file, one table each (atomically)."""
+    write_toml(path, {type(s)._table: s.to_dict() for s in settings}, header)
 
 
 def load_config(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -82,11 +82,24 @@ def terminal_state(
     scan = scan if scan is not None else ScanSpec()
     p_s = as_vector3(surface_position, "surface_position")
     v_s = as_vector3(surface_velocity, "surface_velocity")
-    z_s, y_s = surface_frame(inclination)
+    phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
+    return terminal_state_unchecked(p_s, v_s, phi, scan)
+
+
+def terminal_state_unchecked(p_s: np.ndarray, v_s: np.ndarray, phi: float, scan: ScanSpec) -> np.ndarray:
+    """:func:`terminal_state` without argument checks (for the runtime lookup's hot path)."""
+    sin, cos = math.sin(phi), math.cos(phi)
+    l, vn, vt = scan.contact_offset, scan.normal_speed, scan.tangential_speed
     out = np.empty(9)
-    out[0:3] = p_s + scan.contact_offset * z_s
-    out[3:6] = v_s - scan.normal_speed * z_s + scan.tangential_speed * y_s
-    out[6:9] = GRAVITY * z_s - GRAVITY * np.array([0.0, 0.0, 1.0])
+    out[0] = p_s[0]
+    out[1] = p_s[1] - l * sin
+    out[2] = p_s[2] + l * cos
+    out[3] = v_s[0]
+    out[4] = v_s[1] + vn * sin + vt * cos
+    out[5] = v_s[2] - vn * cos + vt * sin
+    out[6] = 0.0
+    out[7] = -GRAVITY * sin
+    out[8] = GRAVITY * cos - GRAVITY
     return out
 
 

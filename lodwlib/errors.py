@@ -7,7 +7,7 @@ caller can catch the library's errors in one place.  Invalid arguments raise
 
 from __future__ import annotations
 
-__all__ = ["InvalidInputError", "LibraryError", "LodwError"]
+__all__ = ["BuildError", "InvalidInputError", "LibraryError", "LodwError"]
 
 
 class LodwError(Exception):
@@ -23,3 +23,10 @@ class InvalidInputError(LodwError, ValueError):
 
 class LibraryError(LodwError):
     """A LODW library file is missing, unreadable or inconsistent."""
+
+
+class BuildError(LodwError):
+    """A library build stopped (a cell raised, a worker died, or an output would be overwritten).
+
+    Cells finished before the stop are kept as checkpoints for ``--resume``.
+    """

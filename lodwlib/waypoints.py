@@ -11,6 +11,7 @@ new target, ``N`` times.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 
@@ -23,7 +24,7 @@ from .cover import _batch_probability, exact_probability
 from .dynamics import surface_frame, terminal_state
 from .errors import InvalidInputError, LodwError
 
-__all__ = ["LodwSequence", "NoFeasibleWaypointError", "compute_lodws"]
+__all__ = ["InfeasibleSurfaceError", "LodwSequence", "LookupKind", "NoFeasibleWaypointError", "compute_lodws"]
 
 #: Decimal places kept when ranking candidates, so that rounding noise of
 #: ~1e-16 (e.g. after shifting the surface) cannot reorder exact ties.
@@ -39,6 +40,31 @@ class NoFeasibleWaypointError(LodwError):
     def __init__(self, link: int, message: str) -> None:
         super().__init__(message)
         self.link = link
+
+
+class InfeasibleSurfaceError(InvalidInputError):
+    """No perching state exists for this surface, before any search.
+
+    ``reason`` is ``"ground"`` (the terminal centroid would be below
+    ``ground_height + ground_clearance``) or ``"acceleration"`` (the terminal
+    acceleration ``g Z_s - g e3`` lies outside the acceleration box).
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class LookupKind(enum.StrEnum):
+    """Where a :class:`LodwSequence` came from."""
+
+    #: Computed by Algorithm 1 (:func:`compute_lodws`).
+    COMPUTED = "computed"
+    #: A library lookup that blended its neighbouring cells (one cell on a grid point).
+    INTERPOLATED = "interpolated"
+    #: A library lookup that took the best single neighbour because the
+    #: neighbours' chains are incompatible (or some are invalid).
+    FALLBACK = "fallback"
 
 
 @dataclass(frozen=True)
@@ -66,9 +92,11 @@ class LodwSequence:
         Per link: candidates whose cover rate needed the oracle fallback
         (evaluated only for candidates that could still win).
     extrapolated : bool
-        Set by a library lookup outside its grid (always ``False`` here).
-    cells : tuple
-        Library cells a lookup blended (empty here).
+        Set by a library lookup outside its grid (clamped to it).
+    cells : tuple of (tuple of int, float)
+        Library cells a lookup used, as ``(grid index, weight)`` pairs.
+    lookup : LookupKind
+        :attr:`LookupKind.COMPUTED` here; set by a library lookup.
     """
 
     states: np.ndarray
@@ -82,6 +110,7 @@ class LodwSequence:
     fallback: np.ndarray
     extrapolated: bool = False
     cells: tuple = field(default=())
+    lookup: LookupKind = LookupKind.COMPUTED
 
     @property
     def target(self) -> np.ndarray:
@@ -188,7 +217,10 @@ def compute_lodws(
     Raises
     ------
     InvalidInputError
-        Bad arguments, or a terminal acceleration ``g Z_s - g e3`` outside the box.
+        Bad arguments.
+    InfeasibleSurfaceError
+        (an :class:`InvalidInputError`) The terminal centroid is below the
+        ground clearance, or ``g Z_s - g e3`` is outside the acceleration box.
     NoFeasibleWaypointError
         Some link has no feasible candidate.
 
@@ -210,12 +242,14 @@ def compute_lodws(
     v_s = np.asarray(spec.surface_velocity, dtype=np.float64)
     target = terminal_state(p_s, v_s, phi, spec)
     if target[2] < lim.min_height:
-        raise InvalidInputError(
+        raise InfeasibleSurfaceError(
+            "ground",
             f"height must put the terminal centroid above ground_height + ground_clearance "
             f"= {lim.min_height:g} m; got height {h:g} m (centroid z {target[2]:g} m)"
         )
     if not lim.perch_acceleration_ok(phi):
-        raise InvalidInputError(
+        raise InfeasibleSurfaceError(
+            "acceleration",
             f"inclination {phi:g} rad needs terminal acceleration {target[6:9].round(3).tolist()} m/s^2, "
             "outside the acceleration limits"
         )

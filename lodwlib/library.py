@@ -1,0 +1,285 @@
+"""Runtime lookup: open a LODW library and fetch the chain for a detected surface.
+
+:meth:`Library.open` validates a file and loads all of it into numpy arrays
+(h5py is never touched afterwards: it serialises threads, and a damaged file
+could crash the interpreter in the middle of a control loop).
+:meth:`Library.query` then works on memory only and makes no reachability
+calls:
+
+1. the query's grid coordinates are ``(height = surface_position z,
+   inclination[, surface_speed = surface_velocity . direction])``; outside
+   the grid they are clamped and the result is flagged ``extrapolated``;
+2. the neighbouring cells (multilinear weights) are blended when every cell
+   is valid and every grid edge between them was found *compatible* at build
+   time (chains blended along the edge stay reachable segment by segment);
+   otherwise the better neighbour (highest ``cover[1]``, then the nearest)
+   is used alone, flagged :attr:`LookupKind.FALLBACK`;
+3. Property 2 moves the result to the query's exact target (eq. 1 at the
+   detected position, velocity and inclination): waypoint ``k`` moves by
+   ``exp(-A k T) [dp, dv, 0]``, and ``states[0]`` is the exact target.
+
+:func:`blend_chains` is the one implementation of steps 2-3; the build uses
+it too when it decides compatibility.
+"""
+
+from __future__ import annotations
+
+import bisect
+import importlib.resources
+import itertools
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._validation import as_finite_array, as_finite_float
+from .dynamics import terminal_state_unchecked
+from .errors import LodwError
+from .libspec import CellStatus, LibrarySpec
+from .storage import LibraryData, read_library
+from .waypoints import LodwSequence, LookupKind
+
+__all__ = ["Library", "NoLibraryEntryError", "blend_chains", "default_library_path"]
+
+
+class NoLibraryEntryError(LodwError):
+    """Every library cell around the queried surface is invalid (no chain exists there)."""
+
+
+def default_library_path() -> Path:
+    """Path of the shipped default library (``data/default.h5``, installed as package ``lodwlib_data``)."""
+    return Path(str(importlib.resources.files("lodwlib_data") / "default.h5"))
+
+
+def blend_chains(
+    chains: np.ndarray, targets: np.ndarray, weights: np.ndarray, new_target: np.ndarray, T: float
+) -> np.ndarray:
+    """Blend chains with weights and move the blend to ``new_target`` (Property 2).
+
+    Parameters
+    ----------
+    chains : (m, N+1, 9)
+        Chains of the cells, each at its canonical target ``targets[i]``.
+    targets : (m, 9)
+    weights : (m,)
+        Non-negative, summing to 1.
+    new_target : (9,)
+        The exact target of the query.
+    T : s
+        Segment time.
+
+    Returns
+    -------
+    (N+1, 9) ndarray
+        ``sum_i w_i chains[i]``, with waypoint ``k`` moved by
+        ``exp(-A k T) [dp, dv, 0]`` where ``(dp, dv)`` is ``new_target`` minus
+        the blended target; row 0 is ``new_target`` (its acceleration too).
+    """
+    m, n1, _ = chains.shape
+    out = (weights @ chains.reshape(m, -1)).reshape(n1, 9)
+    d = new_target - weights @ targets
+    kt = np.arange(n1, dtype=np.float64)[:, None] * T
+    out[:, 0:3] += d[0:3] - kt * d[3:6]
+    out[:, 3:6] += d[3:6]
+    out[0] = new_target
+    return out
+
+
+class Library:
+    """A LODW library loaded into memory.  Create it with :meth:`open`.
+
+    Attributes
+    ----------
+    spec : LibrarySpec
+        Grid and settings it was built with.
+    grid : dict of axis -> (K,) ndarray
+        Grid coordinates (height m, inclination rad[, surface_speed m/s]).
+    segment_time : s
+        ``T`` of every chain.
+    data : LibraryData
+        All arrays of the file (read-only).
+    path : str or None
+        The file it was read from.
+    """
+
+    def __init__(self, data: LibraryData) -> None:
+        self.data = data
+        self.spec: LibrarySpec = data.spec
+        self.grid: dict[str, np.ndarray] = data.spec.grid
+        self.segment_time: float = data.spec.scan.segment_time
+        self.path: str | None = data.meta.get("path")
+        for arr in (*data.arrays().values(), *self.grid.values()):
+            arr.flags.writeable = False
+        shape = data.spec.shape
+        self._shape = shape
+        self._coords = [g.tolist() for g in self.grid.values()]
+        n_cells = int(np.prod(shape))
+        self._chains = data.lodw.reshape(n_cells, *data.lodw.shape[len(shape):])
+        self._targets = data.target.reshape(n_cells, 9)
+        self._cover = data.cover.reshape(n_cells, -1)
+        self._valid = (data.status == CellStatus.VALID).reshape(-1).tolist()
+        self._cover1 = np.nan_to_num(self._cover[:, 1], nan=-1.0).tolist()
+        self._strides = [int(s) for s in np.cumprod((1,) + shape[::-1])[-2::-1]]
+        self._compatible = [data.compatible[a] for a in data.spec.axes]
+        self._direction = data.spec.speed_direction if data.spec.surface_speed is not None else None
+        self._stats = (data.candidates.reshape(n_cells, -1), data.feasible.reshape(n_cells, -1),
+                       data.fallback.reshape(n_cells, -1))
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str] | None = None) -> Library:
+        """Validate and load a library file; ``None`` opens the shipped default library.
+
+        Raises
+        ------
+        LibraryError
+            Missing, not HDF5, truncated or damaged file, wrong ``schema_version``,
+            missing datasets, NaN in valid cells (the message names the file).
+        """
+        return cls(read_library(default_library_path() if path is None else path))
+
+    def __repr__(self) -> str:
+        grid = " x ".join(f"{a}[{len(g)}]" for a, g in self.grid.items())
+        return f"<Library {self.path or '(memory)'}: {grid}, N={self.spec.scan.n_waypoints}>"
+
+    # ------------------------------------------------------------------ lookup
+    def _locate(self, coords: list[float]) -> tuple[list[list[tuple[int, float]]], bool]:
+        """Per axis, the ``(index, weight)`` pairs of the bracketing grid points (zero weights dropped)."""
+        out = []
+        extrapolated = False
+        for x, g in zip(coords, self._coords, strict=True):
+            if x < g[0] or x > g[-1]:
+                extrapolated = True
+                x = min(max(x, g[0]), g[-1])
+            i = min(max(bisect.bisect_right(g, x) - 1, 0), max(len(g) - 2, 0))
+            if len(g) == 1:
+                out.append([(0, 1.0)])
+                continue
+            t = (x - g[i]) / (g[i + 1] - g[i])
+            pairs = [(i, 1.0 - t), (i + 1, t)]
+            out.append([p for p in pairs if p[1] > 0.0])
+        return out, extrapolated
+
+    def _blendable(self, per_axis: list[list[tuple[int, float]]], flats: list[int]) -> bool:
+        if not all(self._valid[f] for f in flats):
+            return False
+        for ax, pairs in enumerate(per_axis):
+            if len(pairs) < 2:
+                continue
+            lo = pairs[0][0]
+            others = [[p[0] for p in per_axis[b]] if b != ax else [lo] for b in range(len(per_axis))]
+            for idx in itertools.product(*others):
+                if not self._compatible[ax][idx]:
+                    return False
+        return True
+
+    def query(self, surface_position: Any, surface_velocity: Any, inclination: float) -> LodwSequence:
+        """The LODW chain for a detected surface.
+
+        Parameters
+        ----------
+        surface_position : (3,) m
+            Detected contact point ``p_s`` (its z is the grid's height).
+        surface_velocity : (3,) m/s
+            Detected surface velocity.
+        inclination : rad
+            ``phi_s`` in ``[0, pi/2]``.
+
+        Returns
+        -------
+        LodwSequence
+            ``states[0]`` is the exact target (eq. 1) for this surface;
+            ``cover`` is the weighted blend of the cells' stored cover rates
+            (an estimate); ``cells`` lists ``(grid index, weight)``;
+            ``extrapolated`` is set when the query was clamped to the grid;
+            ``lookup`` is ``INTERPOLATED`` or ``FALLBACK``.
+
+        Raises
+        ------
+        InvalidInputError
+            Bad shapes, NaN/inf, inclination outside ``[0, pi/2]``.
+        NoLibraryEntryError
+            Every neighbouring cell is invalid.
+        """
+        p = as_finite_array(surface_position, "surface_position", (3,))
+        v = as_finite_array(surface_velocity, "surface_velocity", (3,))
+        phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
+        coords = [float(p[2]), phi]
+        if self._direction is not None:
+            coords.append(float(v @ self._direction))
+        per_axis, extrapolated = self._locate(coords)
+        corners = list(itertools.product(*per_axis))
+        flats = [sum(ix * s for (ix, _), s in zip(c, self._strides, strict=True)) for c in corners]
+        weights = [math.prod(w for _, w in c) for c in corners]
+        if self._blendable(per_axis, flats):
+            kind = LookupKind.INTERPOLATED
+        else:
+            usable = [j for j, f in enumerate(flats) if self._valid[f]]
+            if not usable:
+                where = ", ".join(f"{a} {x:.4g}" for a, x in zip(self.spec.axes, coords, strict=True))
+                raise NoLibraryEntryError(f"no valid library cell around {where}: no chain exists there")
+            best = max(usable, key=lambda j: (self._cover1[flats[j]], weights[j]))
+            flats, weights, corners = [flats[best]], [1.0], [corners[best]]
+            kind = LookupKind.FALLBACK
+        w = np.asarray(weights)
+        target = terminal_state_unchecked(p, v, phi, self.spec.scan)
+        states = blend_chains(self._chains[flats], self._targets[flats], w, target, self.segment_time)
+        cover = w @ self._cover[flats]
+        main = flats[int(np.argmax(w))]
+        for arr in (states, cover):
+            arr.flags.writeable = False
+        cells = tuple((tuple(ix for ix, _ in c), wt) for c, wt in zip(corners, weights, strict=True))
+        return LodwSequence(
+            states=states, cover=cover, segment_time=self.segment_time, surface_position=p,
+            surface_velocity=v, inclination=phi, candidates=self._stats[0][main],
+            feasible=self._stats[1][main], fallback=self._stats[2][main], extrapolated=extrapolated,
+            cells=cells, lookup=kind,
+        )
+
+    def chain(self, index: tuple[int, ...]) -> LodwSequence:
+        """The stored chain of one cell, at its canonical target.
+
+        Raises
+        ------
+        NoLibraryEntryError
+            The cell is invalid (its status names why).
+        """
+        index = tuple(int(i) for i in index)
+        status = CellStatus(int(self.data.status[index]))
+        if status != CellStatus.VALID:
+            raise NoLibraryEntryError(f"library cell {index} is invalid: {status.name}")
+        h, phi, v_s = self.spec.cell_surface(index)
+        return LodwSequence(
+            states=self.data.lodw[index], cover=self.data.cover[index], segment_time=self.segment_time,
+            surface_position=np.array([0.0, 0.0, h]), surface_velocity=v_s, inclination=phi,
+            candidates=self.data.candidates[index], feasible=self.data.feasible[index],
+            fallback=self.data.fallback[index], cells=((index, 1.0),), lookup=LookupKind.INTERPOLATED,
+        )
+
+    # ----------------------------------------------------------------- summary
+    def summary(self) -> dict[str, Any]:
+        """Spec, grid, cell counts by status, compatible edges, file size and build time (plain types)."""
+        status = self.data.status
+        counts = {s.name: int(np.sum(status == s)) for s in CellStatus}
+        edges = {a: [int(c.sum()), int(c.size)] for a, c in self.data.compatible.items()}
+        meta = self.data.meta
+        return {
+            "path": self.path,
+            "file_bytes": meta.get("file_bytes"),
+            "lodwlib_version": meta.get("lodwlib_version"),
+            "created_utc": meta.get("created_utc"),
+            "build_seconds": meta.get("build_seconds"),
+            "spec_digest": meta.get("spec_digest"),
+            "axes": list(self.spec.axes),
+            "shape": list(self.spec.shape),
+            "grid": {a: g.tolist() for a, g in self.grid.items()},
+            "cells": int(status.size),
+            "valid": counts["VALID"],
+            "invalid": int(status.size) - counts["VALID"],
+            "status_counts": counts,
+            "compatible_edges": edges,
+            "segment_time": self.segment_time,
+            "n_waypoints": self.spec.scan.n_waypoints,
+            "spec": self.spec.to_dict(),
+        }

@@ -1,0 +1,116 @@
+"""Plots (matplotlib, extra ``lodwlib[plot]``); nothing else in lodwlib draws."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from . import _ruckig
+from .dynamics import surface_frame
+from .errors import LodwError
+from .libspec import CellStatus
+from .library import Library
+
+__all__ = ["plot_library"]
+
+#: Samples per chain segment when drawing the piecewise ruckig trajectory.
+_SAMPLES_PER_SEGMENT = 40
+#: Half length of the drawn surface line (m).
+_SURFACE_HALF_LENGTH = 0.4
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise LodwError("plotting needs matplotlib: pip install 'lodwlib[plot]'") from exc
+    return plt
+
+
+def _nearest(values: np.ndarray, wanted: Sequence[float] | None, count: int) -> list[int]:
+    if wanted is None:
+        return sorted(set(np.linspace(0, len(values) - 1, min(count, len(values))).round().astype(int).tolist()))
+    return sorted({int(np.argmin(np.abs(values - w))) for w in wanted})
+
+
+def plot_library(
+    library: Library,
+    out: str | os.PathLike[str],
+    *,
+    inclinations: Sequence[float] | None = None,
+    heights: Sequence[float] | None = None,
+) -> None:
+    """Draw LODW chains in the Y-Z plane, one panel per inclination, one curve per height.
+
+    Each chain is drawn as the piecewise trajectory the planner would fly
+    (ruckig, segments of ``segment_time`` between full-state waypoints), in
+    the frame moving with the surface (world position minus the surface's
+    displacement), with its waypoints as dots, the surface as a thick line
+    through its contact point and the ground.  Cells of the nearest grid
+    values are drawn.
+
+    Parameters
+    ----------
+    library : Library
+    out : path
+        Image file (format from the suffix).
+    inclinations : rad, optional
+        Default: four values across the grid.
+    heights : m, optional
+        Default: three values across the grid.
+    """
+    plt = _pyplot()
+    grid = library.grid
+    i_phi = _nearest(grid["inclination"], inclinations, 4)
+    i_h = _nearest(grid["height"], heights, 3)
+    rest = (0,) * (len(library.spec.shape) - 2)
+    T = library.segment_time
+    lim = library.spec.limits
+    fig, axes = plt.subplots(1, len(i_phi), figsize=(4.2 * len(i_phi), 4.4), squeeze=False)
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.85, len(i_h)))
+    for ax, ip in zip(axes[0], i_phi, strict=True):
+        phi = float(grid["inclination"][ip])
+        for colour, ih in zip(colours, i_h, strict=True):
+            index = (ih, ip, *rest)
+            h = float(grid["height"][ih])
+            _, y_s = surface_frame(phi)
+            ends = np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s + np.array([0.0, 0.0, h])
+            ax.plot(ends[:, 1], ends[:, 2], color=colour, lw=4, alpha=0.5, solid_capstyle="butt")
+            if library.data.status[index] != CellStatus.VALID:
+                ax.plot([0.0], [h], "x", color=colour, ms=9, label=f"h={h:g} m: invalid")
+                continue
+            states = library.data.lodw[index]
+            v_s = library.spec.cell_surface(index)[2]
+            path = []
+            for k in range(states.shape[0] - 1, 0, -1):
+                traj = _ruckig.plan(states[k], states[k - 1], lim, T)
+                if traj is None:
+                    continue
+                for t in np.linspace(0.0, traj.duration, _SAMPLES_PER_SEGMENT):
+                    path.append(np.asarray(traj.at_time(t)[0]) - v_s * (t - k * T))
+            rel = states[:, 0:3] + v_s * (np.arange(states.shape[0]) * T)[:, None]
+            if path:
+                p = np.asarray(path)
+                ax.plot(p[:, 1], p[:, 2], color=colour, lw=1.4, label=f"h={h:g} m, cover[1]="
+                        f"{library.data.cover[index][1]:.2f}")
+            ax.plot(rel[:, 1], rel[:, 2], "o", color=colour, ms=4)
+        ax.axhline(lim.ground_height, color="0.3", lw=1)
+        ax.axhspan(lim.ground_height - 1.0, lim.min_height, color="0.85", zorder=0)
+        ax.set_title(f"inclination {math.degrees(phi):.0f} deg")
+        ax.set_xlabel("y in the frame moving with the surface (m)")
+        ax.set_ylim(lim.ground_height - 0.2, None)
+        ax.set_aspect("equal", adjustable="box")
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0][0].set_ylabel("z (m)")
+    fig.suptitle(f"LODW chains relative to the moving surface (T = {T:g} s, N = {library.spec.scan.n_waypoints}; "
+                 "dots: waypoints)")
+    fig.tight_layout()
+    fig.savefig(os.fspath(out), dpi=110)
+    plt.close(fig)

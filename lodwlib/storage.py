@@ -1,0 +1,334 @@
+"""Library files: the HDF5 library and the build's per-cell checkpoints.
+
+The only module that imports h5py.  The schema is documented in
+``docs/library-format.md`` (enough to write a reader in another language).
+
+* :func:`write_library` writes a complete library to a temporary file in the
+  destination folder, fsyncs it, reads it back through :func:`read_library`
+  and checks every dataset against what was meant to be written, then
+  publishes it with :func:`os.replace` (and fsyncs the folder).  The
+  destination only ever holds a complete, verified file.
+* :func:`read_library` validates a file and loads everything into numpy
+  arrays; a bad file raises :class:`~lodwlib.errors.LibraryError` naming the
+  file and the problem.
+* :func:`write_checkpoint` / :func:`read_checkpoint` store one cell's arrays
+  as an uncompressed ``.npz`` (zip with a CRC-32 per member) written to a
+  temporary name, fsynced and renamed; reading verifies the CRCs, so a
+  truncated or corrupted checkpoint is detected.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .errors import LibraryError, LodwError
+from .libspec import CellStatus, LibrarySpec
+
+__all__ = [
+    "FORMAT_NAME",
+    "SCHEMA_VERSION",
+    "LibraryData",
+    "read_checkpoint",
+    "read_library",
+    "write_checkpoint",
+    "write_library",
+]
+
+#: Value of the root attribute ``format``.
+FORMAT_NAME = "lodwlib-library"
+#: Version of the file schema; readers refuse any other.
+SCHEMA_VERSION = 1
+#: gzip level of the compressed datasets.
+_GZIP_LEVEL = 4
+
+#: Units of each dataset, also stored as its ``units`` attribute.
+UNITS = {
+    "lodw": "m, m, m, m/s, m/s, m/s, m/s^2, m/s^2, m/s^2 (columns p_x p_y p_z v_x v_y v_z a_x a_y a_z)",
+    "cover": "1 (probability)",
+    "target": "m, m/s, m/s^2 (as lodw columns)",
+    "status": "CellStatus code",
+    "failed_link": "1 (link index, 0 = none)",
+    "candidates": "1 (count)",
+    "feasible": "1 (count)",
+    "fallback": "1 (count)",
+    "height": "m",
+    "inclination": "rad",
+    "surface_speed": "m/s",
+}
+
+#: Per-cell datasets: name -> (dtype, trailing shape as a function of N).
+_CELL_DATASETS: dict[str, tuple[type, Any]] = {
+    "lodw": (np.float64, lambda n: (n + 1, 9)),
+    "cover": (np.float64, lambda n: (n + 1,)),
+    "target": (np.float64, lambda n: (9,)),
+    "status": (np.uint8, lambda n: ()),
+    "failed_link": (np.int16, lambda n: ()),
+    "candidates": (np.int32, lambda n: (n,)),
+    "feasible": (np.int32, lambda n: (n,)),
+    "fallback": (np.int32, lambda n: (n,)),
+}
+#: Datasets chunked one cell per chunk (the others are one chunk each).
+_PER_CELL_CHUNKS = ("lodw", "cover", "target")
+
+
+@dataclass(frozen=True)
+class LibraryData:
+    """Everything a library file holds, as numpy arrays (grid shape ``G = spec.shape``).
+
+    Attributes
+    ----------
+    spec : LibrarySpec
+    lodw : (*G, N+1, 9)
+        Chains at the canonical target of each cell (NaN in invalid cells).
+    cover : (*G, N+1)
+        Expected cover rates (NaN in invalid cells).
+    target : (*G, 9)
+        Canonical target (eq. 1) of each cell.
+    status : (*G,) uint8
+        :class:`CellStatus` codes.
+    failed_link : (*G,) int16
+        Link that had no candidate (``NO_FEASIBLE_WAYPOINT`` cells), else 0.
+    candidates, feasible, fallback : (*G, N) int32
+        Algorithm 1 counts per link (0 for links not reached).
+    compatible : dict of axis -> uint8 array
+        ``compatible[axis]`` has the grid shape with ``axis`` one shorter: 1
+        where the chains of the two cells along that edge can be blended.
+    meta : dict
+        ``lodwlib_version``, ``created_utc``, ``build_seconds``, ``spec_digest``
+        (and ``path``, ``file_bytes`` when read from a file).
+    """
+
+    spec: LibrarySpec
+    lodw: np.ndarray
+    cover: np.ndarray
+    target: np.ndarray
+    status: np.ndarray
+    failed_link: np.ndarray
+    candidates: np.ndarray
+    feasible: np.ndarray
+    fallback: np.ndarray
+    compatible: dict[str, np.ndarray]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All datasets by their path in the file (``grid/...`` and ``compatible/...`` included)."""
+        out = {f"grid/{a}": v for a, v in self.spec.grid.items()}
+        out.update({name: getattr(self, name) for name in _CELL_DATASETS})
+        out.update({f"compatible/{a}": v for a, v in self.compatible.items()})
+        return out
+
+
+def _fsync(path: str) -> None:
+    """fsync a file or a folder (a folder's entry list, after a rename)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _dataset(group: h5py.Group, name: str, data: np.ndarray, per_cell_ndim: int | None) -> h5py.Dataset:
+    """Create a compressed, checksummed dataset; chunk per cell over the first ``per_cell_ndim`` axes."""
+    if data.size == 0:
+        return group.create_dataset(name, data=data)
+    if per_cell_ndim is None:
+        chunks = data.shape
+    else:
+        chunks = (1,) * per_cell_ndim + data.shape[per_cell_ndim:]
+    return group.create_dataset(
+        name, data=data, chunks=chunks, compression="gzip", compression_opts=_GZIP_LEVEL,
+        shuffle=True, fletcher32=True,
+    )
+
+
+def _typed_attrs(group: h5py.Group, values: Mapping[str, Any]) -> None:
+    for key, val in values.items():
+        group.attrs[key] = np.asarray(val) if isinstance(val, list) else val
+
+
+def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
+    """Write ``data`` to ``path`` atomically, verified by reading it back.
+
+    Raises
+    ------
+    LibraryError
+        The written file does not read back equal (nothing is published).
+    """
+    path = os.path.abspath(os.fspath(path))
+    folder, name = os.path.split(path)
+    tmp = os.path.join(folder, f".{name}.tmp-{os.getpid()}")
+    spec = data.spec
+    ndim = len(spec.shape)
+    try:
+        with h5py.File(tmp, "w", libver=("earliest", "latest")) as f:
+            f.attrs["format"] = FORMAT_NAME
+            f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+            f.attrs["lodwlib_version"] = str(data.meta.get("lodwlib_version", ""))
+            f.attrs["created_utc"] = str(data.meta.get("created_utc", ""))
+            f.attrs["build_seconds"] = float(data.meta.get("build_seconds", float("nan")))
+            f.attrs["spec_json"] = spec.to_json()
+            f.attrs["spec_digest"] = spec.digest()
+            f.attrs["axes"] = np.array(spec.axes, dtype=h5py.string_dtype())
+            f.attrs["segment_time"] = float(spec.scan.segment_time)
+            f.attrs["n_waypoints"] = np.int64(spec.scan.n_waypoints)
+            f.attrs["status_codes_json"] = json.dumps({int(c): c.name for c in CellStatus})
+            f.attrs["units_json"] = json.dumps(UNITS, sort_keys=True)
+            grid = f.create_group("grid")
+            for axis, coords in spec.grid.items():
+                ds = grid.create_dataset(axis, data=coords)
+                ds.attrs["units"] = UNITS[axis]
+            for dname in _CELL_DATASETS:
+                ds = _dataset(f, dname, getattr(data, dname), ndim if dname in _PER_CELL_CHUNKS else None)
+                ds.attrs["units"] = UNITS[dname]
+            comp = f.create_group("compatible")
+            for axis, arr in data.compatible.items():
+                _dataset(comp, axis, arr, None)
+            cfg = f.create_group("config")
+            for section in ("scan", "limits", "uncertainty"):
+                _typed_attrs(cfg.create_group(section), getattr(spec, section).to_dict())
+        _fsync(tmp)
+        back = read_library(tmp)
+        for key, want in data.arrays().items():
+            got = back.arrays()[key]
+            if got.shape != want.shape or got.dtype != want.dtype or not np.array_equal(got, want, equal_nan=True):
+                raise LibraryError(f"{path}: dataset {key} did not read back equal; nothing was published")
+        os.replace(tmp, path)
+        _fsync(folder)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _fail(path: str, problem: str) -> LibraryError:
+    return LibraryError(f"library file {path!r}: {problem}")
+
+
+def _read(f: h5py.File, path: str, key: str) -> np.ndarray:
+    if key not in f:
+        raise _fail(path, f"missing dataset {key!r}")
+    obj = f[key]
+    if not isinstance(obj, h5py.Dataset):
+        raise _fail(path, f"{key!r} is not a dataset")
+    try:
+        return obj[()]
+    except OSError as exc:  # fletcher32 or decompression failure
+        raise _fail(path, f"dataset {key!r} is damaged ({exc})") from exc
+
+
+def _attr(f: h5py.File, path: str, key: str) -> Any:
+    if key not in f.attrs:
+        raise _fail(path, f"missing root attribute {key!r}")
+    val = f.attrs[key]
+    return val.decode() if isinstance(val, bytes) else val
+
+
+def read_library(path: str | os.PathLike[str]) -> LibraryData:
+    """Validate a library file and load all of it into numpy arrays.
+
+    Raises
+    ------
+    LibraryError
+        Missing file, not HDF5, truncated or damaged, wrong ``format`` or
+        ``schema_version``, missing or misshapen datasets, unknown status
+        codes, NaN in valid cells, or a grid that disagrees with the spec.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise _fail(path, "no such file")
+    if os.path.isdir(path):
+        raise _fail(path, "is a directory")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise _fail(path, f"not a readable HDF5 file (truncated or not HDF5): {exc}") from exc
+    with f:
+        fmt = _attr(f, path, "format")
+        if fmt != FORMAT_NAME:
+            raise _fail(path, f"format is {fmt!r}, expected {FORMAT_NAME!r}")
+        version = _attr(f, path, "schema_version")
+        if int(version) != SCHEMA_VERSION:
+            raise _fail(path, f"schema_version {int(version)} is not supported (this lodwlib reads {SCHEMA_VERSION})")
+        try:
+            spec = LibrarySpec.from_dict(json.loads(_attr(f, path, "spec_json")))
+        except (LodwError, ValueError, TypeError) as exc:
+            raise _fail(path, f"spec_json is invalid: {exc}") from exc
+        shape = spec.shape
+        n = spec.scan.n_waypoints
+        for axis, coords in spec.grid.items():
+            got = _read(f, path, f"grid/{axis}")
+            if got.shape != coords.shape or not np.array_equal(got, coords):
+                raise _fail(path, f"grid/{axis} disagrees with the spec")
+        arrays: dict[str, np.ndarray] = {}
+        for dname, (dtype, trailing) in _CELL_DATASETS.items():
+            arr = _read(f, path, dname)
+            want = shape + trailing(n)
+            if arr.shape != want:
+                raise _fail(path, f"dataset {dname!r} has shape {arr.shape}, expected {want}")
+            if arr.dtype != np.dtype(dtype):
+                raise _fail(path, f"dataset {dname!r} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
+            arrays[dname] = arr
+        compatible = {}
+        for i, axis in enumerate(spec.axes):
+            arr = _read(f, path, f"compatible/{axis}")
+            want = shape[:i] + (max(shape[i] - 1, 0),) + shape[i + 1:]
+            if arr.shape != want or arr.dtype != np.uint8:
+                raise _fail(path, f"compatible/{axis} has shape {arr.shape} {arr.dtype}, expected {want} uint8")
+            compatible[axis] = arr
+        meta = {
+            "lodwlib_version": str(_attr(f, path, "lodwlib_version")),
+            "created_utc": str(_attr(f, path, "created_utc")),
+            "build_seconds": float(_attr(f, path, "build_seconds")),
+            "spec_digest": str(_attr(f, path, "spec_digest")),
+        }
+    codes = {int(c) for c in CellStatus}
+    bad = set(np.unique(arrays["status"]).tolist()) - codes
+    if bad:
+        raise _fail(path, f"unknown status code(s) {sorted(bad)}")
+    valid = arrays["status"] == CellStatus.VALID
+    for dname in ("lodw", "cover"):
+        n_bad = int(np.sum(~np.isfinite(arrays[dname][valid])))
+        if n_bad:
+            raise _fail(path, f"{n_bad} non-finite value(s) in {dname!r} of valid cells")
+    if not np.all(np.isfinite(arrays["target"])):
+        raise _fail(path, "non-finite value(s) in 'target'")
+    meta["path"] = os.path.abspath(path)
+    meta["file_bytes"] = os.path.getsize(path)
+    return LibraryData(spec=spec, compatible=compatible, meta=meta, **arrays)
+
+
+# ------------------------------------------------------------------ checkpoints
+def write_checkpoint(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> None:
+    """Write one cell's arrays durably: temp name, fsync, rename, fsync the folder."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync(folder)
+
+
+def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read a checkpoint written by :func:`write_checkpoint`, verifying its CRCs.
+
+    Raises
+    ------
+    LibraryError
+        Unreadable, truncated or corrupted.
+    """
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise LibraryError(f"checkpoint {path!r} is unreadable: {exc}") from exc
