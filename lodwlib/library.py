@@ -44,6 +44,20 @@ from .waypoints import LodwSequence, LookupKind
 __all__ = ["Library", "NoLibraryEntryError", "blend_chains", "default_library_path"]
 
 
+def _vector3(value: Any, name: str) -> list[float]:
+    """A finite 3-vector as a list of floats (fast path of :func:`as_finite_array` for the lookup)."""
+    if isinstance(value, np.ndarray) and value.shape == (3,) and value.dtype.kind in "fiu":
+        xyz = value.tolist()
+    elif isinstance(value, (list, tuple)) and len(value) == 3 and all(type(c) in (float, int) for c in value):
+        xyz = list(value)
+    else:
+        return as_finite_array(value, name, (3,)).tolist()
+    x, y, z = (float(c) for c in xyz)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        as_finite_array(value, name, (3,))  # raises with the standard message
+    return [x, y, z]
+
+
 class NoLibraryEntryError(LodwError):
     """Every library cell around the queried surface is invalid (no chain exists there)."""
 
@@ -51,6 +65,17 @@ class NoLibraryEntryError(LodwError):
 def default_library_path() -> Path:
     """Path of the shipped default library (``data/default.h5``, installed as package ``lodwlib_data``)."""
     return Path(str(importlib.resources.files("lodwlib_data") / "default.h5"))
+
+
+def _shift_matrix(n1: int, T: float) -> np.ndarray:
+    """``M`` of shape ``(n1 * 9, 9)``: row block ``k`` maps a target ``x`` to ``exp(-A k T) [p, v, 0]``."""
+    m = np.zeros((n1, 9, 9))
+    eye = np.eye(3)
+    for k in range(n1):
+        m[k, 0:3, 0:3] = eye
+        m[k, 0:3, 3:6] = -k * T * eye
+        m[k, 3:6, 3:6] = eye
+    return m.reshape(n1 * 9, 9)
 
 
 def blend_chains(
@@ -76,13 +101,22 @@ def blend_chains(
         ``sum_i w_i chains[i]``, with waypoint ``k`` moved by
         ``exp(-A k T) [dp, dv, 0]`` where ``(dp, dv)`` is ``new_target`` minus
         the blended target; row 0 is ``new_target`` (its acceleration too).
+
+    Notes
+    -----
+    Equivalently ``sum_i w_i (chains[i] - M targets[i]) + M new_target`` with
+    ``M`` the linear map above; :class:`Library` stores ``chains[i] - M
+    targets[i]`` per cell so that a query is one weighted sum and one
+    matrix-vector product.
     """
     m, n1, _ = chains.shape
-    out = (weights @ chains.reshape(m, -1)).reshape(n1, 9)
-    d = new_target - weights @ targets
-    kt = np.arange(n1, dtype=np.float64)[:, None] * T
-    out[:, 0:3] += d[0:3] - kt * d[3:6]
-    out[:, 3:6] += d[3:6]
+    shift = _shift_matrix(n1, T)
+    anchored = chains.reshape(m, -1) - targets @ shift.T
+    return _finish(weights @ anchored, shift, new_target, n1)
+
+
+def _finish(blended_anchored: np.ndarray, shift: np.ndarray, new_target: np.ndarray, n1: int) -> np.ndarray:
+    out = (blended_anchored + shift @ new_target).reshape(n1, 9)
     out[0] = new_target
     return out
 
@@ -113,11 +147,14 @@ class Library:
         for arr in (*data.arrays().values(), *self.grid.values()):
             arr.flags.writeable = False
         shape = data.spec.shape
-        self._shape = shape
-        self._coords = [g.tolist() for g in self.grid.values()]
         n_cells = int(np.prod(shape))
-        self._chains = data.lodw.reshape(n_cells, *data.lodw.shape[len(shape):])
-        self._targets = data.target.reshape(n_cells, 9)
+        n1 = data.lodw.shape[-2]
+        self._n1 = n1
+        self._shift = _shift_matrix(n1, self.segment_time)
+        chains = data.lodw.reshape(n_cells, n1 * 9)
+        #: per cell ``chain - M target`` (see :func:`blend_chains`)
+        self._anchored = chains - data.target.reshape(n_cells, 9) @ self._shift.T
+        self._coords = [g.tolist() for g in self.grid.values()]
         self._cover = data.cover.reshape(n_cells, -1)
         self._valid = (data.status == CellStatus.VALID).reshape(-1).tolist()
         self._cover1 = np.nan_to_num(self._cover[:, 1], nan=-1.0).tolist()
@@ -126,6 +163,16 @@ class Library:
         self._direction = data.spec.speed_direction if data.spec.surface_speed is not None else None
         self._stats = (data.candidates.reshape(n_cells, -1), data.feasible.reshape(n_cells, -1),
                        data.fallback.reshape(n_cells, -1))
+        # Blendability of each full grid block, by the flat index of its lower corner.
+        self._block_ok = [False] * n_cells
+        if all(k >= 2 for k in shape):
+            for lo in np.ndindex(*(k - 1 for k in shape)):
+                per_axis = [[(i, 0.5), (i + 1, 0.5)] for i in lo]
+                flats = [self._flat(c) for c in itertools.product(*per_axis)]
+                self._block_ok[flats[0]] = self._blendable(per_axis, flats)
+
+    def _flat(self, corner: tuple[tuple[int, float], ...]) -> int:
+        return sum(ix * s for (ix, _), s in zip(corner, self._strides, strict=True))
 
     @classmethod
     def open(cls, path: str | os.PathLike[str] | None = None) -> Library:
@@ -202,17 +249,21 @@ class Library:
         NoLibraryEntryError
             Every neighbouring cell is invalid.
         """
-        p = as_finite_array(surface_position, "surface_position", (3,))
-        v = as_finite_array(surface_velocity, "surface_velocity", (3,))
+        p = _vector3(surface_position, "surface_position")
+        v = _vector3(surface_velocity, "surface_velocity")
         phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
-        coords = [float(p[2]), phi]
+        coords = [p[2], phi]
         if self._direction is not None:
-            coords.append(float(v @ self._direction))
+            coords.append(float(self._direction @ v))
         per_axis, extrapolated = self._locate(coords)
         corners = list(itertools.product(*per_axis))
-        flats = [sum(ix * s for (ix, _), s in zip(c, self._strides, strict=True)) for c in corners]
+        flats = [self._flat(c) for c in corners]
         weights = [math.prod(w for _, w in c) for c in corners]
-        if self._blendable(per_axis, flats):
+        if len(corners) == 1 << len(per_axis):
+            blend = self._block_ok[flats[0]]
+        else:  # on a grid line or point: check the edges actually used
+            blend = self._blendable(per_axis, flats)
+        if blend:
             kind = LookupKind.INTERPOLATED
         else:
             usable = [j for j, f in enumerate(flats) if self._valid[f]]
@@ -222,17 +273,18 @@ class Library:
             best = max(usable, key=lambda j: (self._cover1[flats[j]], weights[j]))
             flats, weights, corners = [flats[best]], [1.0], [corners[best]]
             kind = LookupKind.FALLBACK
-        w = np.asarray(weights)
-        target = terminal_state_unchecked(p, v, phi, self.spec.scan)
-        states = blend_chains(self._chains[flats], self._targets[flats], w, target, self.segment_time)
+        w = np.array(weights)
+        pa, va = np.array(p), np.array(v)
+        target = terminal_state_unchecked(pa, va, phi, self.spec.scan)
+        states = _finish(w @ self._anchored[flats], self._shift, target, self._n1)
         cover = w @ self._cover[flats]
-        main = flats[int(np.argmax(w))]
-        for arr in (states, cover):
-            arr.flags.writeable = False
+        main = flats[max(range(len(weights)), key=weights.__getitem__)]
+        states.flags.writeable = False
+        cover.flags.writeable = False
         cells = tuple((tuple(ix for ix, _ in c), wt) for c, wt in zip(corners, weights, strict=True))
         return LodwSequence(
-            states=states, cover=cover, segment_time=self.segment_time, surface_position=p,
-            surface_velocity=v, inclination=phi, candidates=self._stats[0][main],
+            states=states, cover=cover, segment_time=self.segment_time, surface_position=pa,
+            surface_velocity=va, inclination=phi, candidates=self._stats[0][main],
             feasible=self._stats[1][main], fallback=self._stats[2][main], extrapolated=extrapolated,
             cells=cells, lookup=kind,
         )
