@@ -131,7 +131,7 @@ def build(config: str | None, preset: str | None, out: str, jobs: int, backend: 
         raise click.UsageError("give exactly one of --config FILE.toml and --preset NAME")
     if resume and force:
         raise click.UsageError("--resume and --force exclude each other")
-    spec = LibrarySpec.load(config) if config is not None else LibrarySpec.preset(preset)
+    spec = LibrarySpec.load(config) if config is not None else LibrarySpec.preset(str(preset))
     rep = lodwlib.build_library(spec, out, jobs=jobs, backend=backend, scheduler=scheduler, resume=resume,
                                 force=force, progress=progress)
     click.echo(f"built {rep.path}: {rep.cells} cells ({rep.cells - rep.invalid} valid, {rep.invalid} invalid); "

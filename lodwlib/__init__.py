@@ -17,11 +17,10 @@ from .constants import GRAVITY
 from .cover import cover_rate, expected_cover_rate
 from .dynamics import surface_frame, terminal_state, transform_waypoints, transition_matrix
 from .errors import BuildError, InvalidInputError, LibraryError, LodwError
-from .libspec import CellStatus, LibrarySpec
 from .library import Library, NoLibraryEntryError, default_library_path
+from .libspec import CellStatus, LibrarySpec
 from .reachability import reachable
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
-
 
 __all__ = [
     "BuildError",

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import joblib
+from joblib.externals.loky.process_executor import TerminatedWorkerError
 
 from .errors import InvalidInputError, LodwError
 
@@ -89,8 +90,6 @@ def parallel_map(
     """
     check_options(jobs, backend, scheduler)
     calls = (joblib.delayed(fn)(*task) for task in tasks)
-    from joblib.externals.loky.process_executor import TerminatedWorkerError
-
     try:
         if backend == "dask":
             with _dask_client(jobs, scheduler), joblib.parallel_config(backend="dask"):

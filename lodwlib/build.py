@@ -29,14 +29,22 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from . import _parallel, _ruckig
 from ._version import __version__
 from .dynamics import terminal_state
-from .errors import BuildError, LibraryError
-from .libspec import CellStatus, LibrarySpec
+from .errors import BuildError, InvalidInputError, LibraryError
 from .library import blend_chains
-from .storage import LibraryData, read_checkpoint, read_library, write_checkpoint, write_library
+from .libspec import CellStatus, LibrarySpec
+from .storage import (
+    LibraryData,
+    empty_cell_arrays,
+    read_checkpoint,
+    read_library,
+    write_checkpoint,
+    write_library,
+)
 from .waypoints import InfeasibleSurfaceError, NoFeasibleWaypointError, compute_lodws
 
 __all__ = ["BLEND_CHECK_WEIGHTS", "BuildReport", "CellResult", "build_library", "compute_cell",
@@ -103,10 +111,8 @@ class CellResult:
             Missing arrays, another spec or cell, wrong shapes, unknown
             status, non-finite values in a valid chain.
         """
-        n = spec.scan.n_waypoints
-        want = {"lodw": (n + 1, 9), "cover": (n + 1,), "target": (9,), "candidates": (n,), "feasible": (n,),
-                "fallback": (n,), "status": (), "failed_link": (), "digest": (), "index": (len(index),),
-                "seconds": ()}
+        want = {name: arr.shape for name, arr in empty_cell_arrays((), spec.scan.n_waypoints).items()}
+        want.update({"digest": (), "index": (len(index),), "seconds": ()})
         missing = sorted(set(want) - set(arrays))
         if missing:
             raise LibraryError(f"checkpoint lacks {missing}")
@@ -344,14 +350,7 @@ def _clean_stale_outputs(out: str) -> None:
 
 
 def _assemble(spec: LibrarySpec, partial: str) -> tuple[LibraryData, float]:
-    shape = spec.shape
-    n = spec.scan.n_waypoints
-    arr = {
-        "lodw": np.empty(shape + (n + 1, 9)), "cover": np.empty(shape + (n + 1,)), "target": np.empty(shape + (9,)),
-        "status": np.empty(shape, np.uint8), "failed_link": np.empty(shape, np.int16),
-        "candidates": np.empty(shape + (n,), np.int32), "feasible": np.empty(shape + (n,), np.int32),
-        "fallback": np.empty(shape + (n,), np.int32),
-    }
+    arr = empty_cell_arrays(spec.shape, spec.scan.n_waypoints)
     seconds = 0.0
     for index in spec.cells():
         cell = CellResult.from_arrays(read_checkpoint(_checkpoint_path(partial, index)), spec, index)
@@ -430,7 +429,7 @@ def build_library(
     """
     t0 = time.perf_counter()
     if not isinstance(spec, LibrarySpec):
-        raise BuildError(f"spec must be a LibrarySpec, got {type(spec).__name__}")
+        raise InvalidInputError(f"spec must be a LibrarySpec, got {type(spec).__name__}")
     _parallel.check_options(jobs, backend, scheduler)
     out = os.path.abspath(os.fspath(out))
     folder = os.path.dirname(out)
@@ -445,8 +444,6 @@ def build_library(
         todo, corrupt = _scan_checkpoints(spec, partial)
         reused = spec.n_cells - len(todo)
         show = sys.stderr.isatty() if progress is None else progress
-        from tqdm import tqdm
-
         digest = spec.digest()
         done = 0
         results = _parallel.parallel_map(_run_cell, ((cell_function, spec, ix) for ix in todo),

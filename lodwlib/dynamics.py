@@ -8,6 +8,7 @@ the closed form ``[[I, T I, T^2/2 I], [0, I, T I], [0, 0, I]]``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -86,21 +87,17 @@ def terminal_state(
     return terminal_state_unchecked(p_s, v_s, phi, scan)
 
 
-def terminal_state_unchecked(p_s: np.ndarray, v_s: np.ndarray, phi: float, scan: ScanSpec) -> np.ndarray:
+def terminal_state_unchecked(p_s: Sequence[float] | np.ndarray, v_s: Sequence[float] | np.ndarray, phi: float,
+                             scan: ScanSpec) -> np.ndarray:
     """:func:`terminal_state` without argument checks (for the runtime lookup's hot path)."""
     sin, cos = math.sin(phi), math.cos(phi)
-    l, vn, vt = scan.contact_offset, scan.normal_speed, scan.tangential_speed
-    out = np.empty(9)
-    out[0] = p_s[0]
-    out[1] = p_s[1] - l * sin
-    out[2] = p_s[2] + l * cos
-    out[3] = v_s[0]
-    out[4] = v_s[1] + vn * sin + vt * cos
-    out[5] = v_s[2] - vn * cos + vt * sin
-    out[6] = 0.0
-    out[7] = -GRAVITY * sin
-    out[8] = GRAVITY * cos - GRAVITY
-    return out
+    off, vn, vt = scan.contact_offset, scan.normal_speed, scan.tangential_speed
+    # the same arithmetic as p_s + l Z_s, v_s - v_n Z_s + v_tau Y_s, g Z_s - g e3 (bitwise)
+    return np.array([
+        p_s[0], p_s[1] - off * sin, p_s[2] + off * cos,
+        v_s[0], v_s[1] + vn * sin + vt * cos, v_s[2] - vn * cos + vt * sin,
+        0.0, -GRAVITY * sin, GRAVITY * cos - GRAVITY,
+    ])
 
 
 def transform_waypoints(states: object, old_target: object, new_target: object, T: float) -> np.ndarray:

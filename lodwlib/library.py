@@ -199,10 +199,10 @@ class Library:
             if x < g[0] or x > g[-1]:
                 extrapolated = True
                 x = min(max(x, g[0]), g[-1])
-            i = min(max(bisect.bisect_right(g, x) - 1, 0), max(len(g) - 2, 0))
             if len(g) == 1:
                 out.append([(0, 1.0)])
                 continue
+            i = min(max(bisect.bisect_right(g, x) - 1, 0), len(g) - 2)
             t = (x - g[i]) / (g[i + 1] - g[i])
             pairs = [(i, 1.0 - t), (i + 1, t)]
             out.append([p for p in pairs if p[1] > 0.0])
@@ -275,7 +275,7 @@ class Library:
             kind = LookupKind.FALLBACK
         w = np.array(weights)
         pa, va = np.array(p), np.array(v)
-        target = terminal_state_unchecked(pa, va, phi, self.spec.scan)
+        target = terminal_state_unchecked(p, v, phi, self.spec.scan)
         states = _finish(w @ self._anchored[flats], self._shift, target, self._n1)
         cover = w @ self._cover[flats]
         main = flats[max(range(len(weights)), key=weights.__getitem__)]

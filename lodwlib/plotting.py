@@ -12,8 +12,8 @@ import numpy as np
 from . import _ruckig
 from .dynamics import surface_frame
 from .errors import LodwError
-from .libspec import CellStatus
 from .library import Library
+from .libspec import CellStatus
 
 __all__ = ["plot_library"]
 

@@ -10,7 +10,12 @@ The only module that imports h5py.  The schema is documented in
   destination only ever holds a complete, verified file.
 * :func:`read_library` validates a file and loads everything into numpy
   arrays; a bad file raises :class:`~lodwlib.errors.LibraryError` naming the
-  file and the problem.
+  file and the problem.  The file's first 512 bytes (an HDF5 user block,
+  which HDF5 ignores) hold a *seal*: the SHA-256 of the rest of the file.  It
+  is checked before HDF5 parses anything, because some damaged files make the
+  HDF5 library hang or crash; every dataset also carries its own ``sha256``
+  attribute (HDF5's fletcher32 cannot see a damaged chunk index, which reads
+  as fill values).
 * :func:`write_checkpoint` / :func:`read_checkpoint` store one cell's arrays
   as an uncompressed ``.npz`` (zip with a CRC-32 per member) written to a
   temporary name, fsynced and renamed; reading verifies the CRCs, so a
@@ -19,6 +24,7 @@ The only module that imports h5py.  The schema is documented in
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import zipfile
@@ -33,9 +39,11 @@ from .errors import LibraryError, LodwError
 from .libspec import CellStatus, LibrarySpec
 
 __all__ = [
+    "CELL_DATASETS",
     "FORMAT_NAME",
     "SCHEMA_VERSION",
     "LibraryData",
+    "empty_cell_arrays",
     "read_checkpoint",
     "read_library",
     "write_checkpoint",
@@ -65,7 +73,7 @@ UNITS = {
 }
 
 #: Per-cell datasets: name -> (dtype, trailing shape as a function of N).
-_CELL_DATASETS: dict[str, tuple[type, Any]] = {
+CELL_DATASETS: dict[str, tuple[type, Any]] = {
     "lodw": (np.float64, lambda n: (n + 1, 9)),
     "cover": (np.float64, lambda n: (n + 1,)),
     "target": (np.float64, lambda n: (9,)),
@@ -75,6 +83,14 @@ _CELL_DATASETS: dict[str, tuple[type, Any]] = {
     "feasible": (np.int32, lambda n: (n,)),
     "fallback": (np.int32, lambda n: (n,)),
 }
+
+
+def empty_cell_arrays(grid_shape: tuple[int, ...], n_waypoints: int) -> dict[str, np.ndarray]:
+    """Uninitialised arrays of every per-cell dataset for a grid, ``{name: (*grid_shape, ...)}``."""
+    return {name: np.empty(grid_shape + trailing(n_waypoints), dtype)
+            for name, (dtype, trailing) in CELL_DATASETS.items()}
+
+
 #: Datasets chunked one cell per chunk (the others are one chunk each).
 _PER_CELL_CHUNKS = ("lodw", "cover", "target")
 
@@ -121,9 +137,44 @@ class LibraryData:
     def arrays(self) -> dict[str, np.ndarray]:
         """All datasets by their path in the file (``grid/...`` and ``compatible/...`` included)."""
         out = {f"grid/{a}": v for a, v in self.spec.grid.items()}
-        out.update({name: getattr(self, name) for name in _CELL_DATASETS})
+        out.update({name: getattr(self, name) for name in CELL_DATASETS})
         out.update({f"compatible/{a}": v for a, v in self.compatible.items()})
         return out
+
+
+#: Size of the HDF5 user block at the start of the file, which holds the seal.
+USERBLOCK_SIZE = 512
+#: The seal: this magic, the SHA-256 hex digest of every byte after the user block, a newline.
+SEAL_MAGIC = b"LODWLIB-LIBRARY sha256="
+
+
+def _file_sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        fh.seek(USERBLOCK_SIZE)
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _seal(path: str) -> None:
+    """Write the seal into the user block (HDF5 itself never reads or writes the user block)."""
+    header = SEAL_MAGIC + _file_sha256(path).encode() + b"\n"
+    with open(path, "r+b") as fh:
+        fh.write(header.ljust(USERBLOCK_SIZE, b"\0"))
+
+
+def _check_seal(path: str) -> None:
+    """Verify the seal before HDF5 parses anything: some damaged files hang or crash the HDF5 library."""
+    with open(path, "rb") as fh:
+        head = fh.read(USERBLOCK_SIZE)
+    if not head.startswith(SEAL_MAGIC):
+        if head.startswith(b"\x89HDF"):
+            raise _fail(path, "an HDF5 file without a lodwlib seal (not written by lodwlib)")
+        raise _fail(path, "not a lodwlib library file (no lodwlib seal; not HDF5, or truncated)")
+    want = head[len(SEAL_MAGIC):len(SEAL_MAGIC) + 64].decode("ascii", "replace")
+    if _file_sha256(path) != want:
+        raise _fail(path, "damaged or truncated (file checksum mismatch)")
 
 
 def _fsync(path: str) -> None:
@@ -135,18 +186,32 @@ def _fsync(path: str) -> None:
         os.close(fd)
 
 
-def _dataset(group: h5py.Group, name: str, data: np.ndarray, per_cell_ndim: int | None) -> h5py.Dataset:
-    """Create a compressed, checksummed dataset; chunk per cell over the first ``per_cell_ndim`` axes."""
-    if data.size == 0:
-        return group.create_dataset(name, data=data)
-    if per_cell_ndim is None:
-        chunks = data.shape
+def _sha256(arr: np.ndarray) -> str:
+    """SHA-256 hex digest of an array's values: C order, little-endian (the ``sha256`` attribute)."""
+    le = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+    return hashlib.sha256(le.tobytes()).hexdigest()
+
+
+def _dataset(group: h5py.Group, name: str, data: np.ndarray, per_cell_ndim: int | None,
+             units: str | None = None) -> h5py.Dataset:
+    """Create a dataset with its ``sha256`` (and ``units``) attribute.
+
+    Non-empty datasets are chunked (one cell per chunk over the first
+    ``per_cell_ndim`` axes, else one chunk), shuffled, gzip-compressed and
+    fletcher32-checksummed; ``per_cell_ndim = -1`` means contiguous, no filters.
+    """
+    if data.size == 0 or per_cell_ndim == -1:
+        ds = group.create_dataset(name, data=data)
     else:
-        chunks = (1,) * per_cell_ndim + data.shape[per_cell_ndim:]
-    return group.create_dataset(
-        name, data=data, chunks=chunks, compression="gzip", compression_opts=_GZIP_LEVEL,
-        shuffle=True, fletcher32=True,
-    )
+        chunks = data.shape if per_cell_ndim is None else (1,) * per_cell_ndim + data.shape[per_cell_ndim:]
+        ds = group.create_dataset(
+            name, data=data, chunks=chunks, compression="gzip", compression_opts=_GZIP_LEVEL,
+            shuffle=True, fletcher32=True,
+        )
+    ds.attrs["sha256"] = _sha256(data)
+    if units is not None:
+        ds.attrs["units"] = units
+    return ds
 
 
 def _typed_attrs(group: h5py.Group, values: Mapping[str, Any]) -> None:
@@ -168,7 +233,7 @@ def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
     spec = data.spec
     ndim = len(spec.shape)
     try:
-        with h5py.File(tmp, "w", libver=("earliest", "latest")) as f:
+        with h5py.File(tmp, "w", libver=("earliest", "latest"), userblock_size=USERBLOCK_SIZE) as f:
             f.attrs["format"] = FORMAT_NAME
             f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
             f.attrs["lodwlib_version"] = str(data.meta.get("lodwlib_version", ""))
@@ -183,17 +248,16 @@ def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
             f.attrs["units_json"] = json.dumps(UNITS, sort_keys=True)
             grid = f.create_group("grid")
             for axis, coords in spec.grid.items():
-                ds = grid.create_dataset(axis, data=coords)
-                ds.attrs["units"] = UNITS[axis]
-            for dname in _CELL_DATASETS:
-                ds = _dataset(f, dname, getattr(data, dname), ndim if dname in _PER_CELL_CHUNKS else None)
-                ds.attrs["units"] = UNITS[dname]
+                _dataset(grid, axis, coords, -1, UNITS[axis])
+            for dname in CELL_DATASETS:
+                _dataset(f, dname, getattr(data, dname), ndim if dname in _PER_CELL_CHUNKS else None, UNITS[dname])
             comp = f.create_group("compatible")
             for axis, arr in data.compatible.items():
                 _dataset(comp, axis, arr, None)
             cfg = f.create_group("config")
             for section in ("scan", "limits", "uncertainty"):
                 _typed_attrs(cfg.create_group(section), getattr(spec, section).to_dict())
+        _seal(tmp)
         _fsync(tmp)
         back = read_library(tmp)
         for key, want in data.arrays().items():
@@ -218,9 +282,16 @@ def _read(f: h5py.File, path: str, key: str) -> np.ndarray:
     if not isinstance(obj, h5py.Dataset):
         raise _fail(path, f"{key!r} is not a dataset")
     try:
-        return obj[()]
+        arr = obj[()]
     except OSError as exc:  # fletcher32 or decompression failure
         raise _fail(path, f"dataset {key!r} is damaged ({exc})") from exc
+    # HDF5's chunk checksums cannot see damage to the chunk index (a lost chunk reads as fill value)
+    want = obj.attrs.get("sha256")
+    if want is None:
+        raise _fail(path, f"dataset {key!r} has no sha256 attribute")
+    if (want.decode() if isinstance(want, bytes) else str(want)) != _sha256(np.asarray(arr)):
+        raise _fail(path, f"dataset {key!r} is damaged (sha256 mismatch)")
+    return np.asarray(arr)
 
 
 def _attr(f: h5py.File, path: str, key: str) -> Any:
@@ -228,6 +299,52 @@ def _attr(f: h5py.File, path: str, key: str) -> Any:
         raise _fail(path, f"missing root attribute {key!r}")
     val = f.attrs[key]
     return val.decode() if isinstance(val, bytes) else val
+
+
+def _load(f: h5py.File, path: str) -> tuple[LibrarySpec, dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
+    """Read and check everything of an open library file (raises LibraryError, or h5py's errors)."""
+    fmt = _attr(f, path, "format")
+    if fmt != FORMAT_NAME:
+        raise _fail(path, f"format is {fmt!r}, expected {FORMAT_NAME!r}")
+    version = _attr(f, path, "schema_version")
+    if int(version) != SCHEMA_VERSION:
+        raise _fail(path, f"schema_version {int(version)} is not supported (this lodwlib reads {SCHEMA_VERSION})")
+    spec_json = str(_attr(f, path, "spec_json"))
+    if hashlib.sha256(spec_json.encode()).hexdigest() != str(_attr(f, path, "spec_digest")):
+        raise _fail(path, "spec_json does not match spec_digest (damaged)")
+    try:
+        spec = LibrarySpec.from_dict(json.loads(spec_json))
+    except (LodwError, ValueError, TypeError) as exc:
+        raise _fail(path, f"spec_json is invalid: {exc}") from exc
+    shape = spec.shape
+    n = spec.scan.n_waypoints
+    for axis, coords in spec.grid.items():
+        got = _read(f, path, f"grid/{axis}")
+        if got.shape != coords.shape or not np.array_equal(got, coords):
+            raise _fail(path, f"grid/{axis} disagrees with the spec")
+    arrays: dict[str, np.ndarray] = {}
+    for dname, (dtype, trailing) in CELL_DATASETS.items():
+        arr = _read(f, path, dname)
+        want = shape + trailing(n)
+        if arr.shape != want:
+            raise _fail(path, f"dataset {dname!r} has shape {arr.shape}, expected {want}")
+        if arr.dtype != np.dtype(dtype):
+            raise _fail(path, f"dataset {dname!r} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
+        arrays[dname] = arr
+    compatible = {}
+    for i, axis in enumerate(spec.axes):
+        arr = _read(f, path, f"compatible/{axis}")
+        want = shape[:i] + (max(shape[i] - 1, 0),) + shape[i + 1:]
+        if arr.shape != want or arr.dtype != np.uint8:
+            raise _fail(path, f"compatible/{axis} has shape {arr.shape} {arr.dtype}, expected {want} uint8")
+        compatible[axis] = arr
+    meta = {
+        "lodwlib_version": str(_attr(f, path, "lodwlib_version")),
+        "created_utc": str(_attr(f, path, "created_utc")),
+        "build_seconds": float(_attr(f, path, "build_seconds")),
+        "spec_digest": str(_attr(f, path, "spec_digest")),
+    }
+    return spec, arrays, compatible, meta
 
 
 def read_library(path: str | os.PathLike[str]) -> LibraryData:
@@ -245,49 +362,16 @@ def read_library(path: str | os.PathLike[str]) -> LibraryData:
         raise _fail(path, "no such file")
     if os.path.isdir(path):
         raise _fail(path, "is a directory")
+    _check_seal(path)
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
         raise _fail(path, f"not a readable HDF5 file (truncated or not HDF5): {exc}") from exc
-    with f:
-        fmt = _attr(f, path, "format")
-        if fmt != FORMAT_NAME:
-            raise _fail(path, f"format is {fmt!r}, expected {FORMAT_NAME!r}")
-        version = _attr(f, path, "schema_version")
-        if int(version) != SCHEMA_VERSION:
-            raise _fail(path, f"schema_version {int(version)} is not supported (this lodwlib reads {SCHEMA_VERSION})")
-        try:
-            spec = LibrarySpec.from_dict(json.loads(_attr(f, path, "spec_json")))
-        except (LodwError, ValueError, TypeError) as exc:
-            raise _fail(path, f"spec_json is invalid: {exc}") from exc
-        shape = spec.shape
-        n = spec.scan.n_waypoints
-        for axis, coords in spec.grid.items():
-            got = _read(f, path, f"grid/{axis}")
-            if got.shape != coords.shape or not np.array_equal(got, coords):
-                raise _fail(path, f"grid/{axis} disagrees with the spec")
-        arrays: dict[str, np.ndarray] = {}
-        for dname, (dtype, trailing) in _CELL_DATASETS.items():
-            arr = _read(f, path, dname)
-            want = shape + trailing(n)
-            if arr.shape != want:
-                raise _fail(path, f"dataset {dname!r} has shape {arr.shape}, expected {want}")
-            if arr.dtype != np.dtype(dtype):
-                raise _fail(path, f"dataset {dname!r} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
-            arrays[dname] = arr
-        compatible = {}
-        for i, axis in enumerate(spec.axes):
-            arr = _read(f, path, f"compatible/{axis}")
-            want = shape[:i] + (max(shape[i] - 1, 0),) + shape[i + 1:]
-            if arr.shape != want or arr.dtype != np.uint8:
-                raise _fail(path, f"compatible/{axis} has shape {arr.shape} {arr.dtype}, expected {want} uint8")
-            compatible[axis] = arr
-        meta = {
-            "lodwlib_version": str(_attr(f, path, "lodwlib_version")),
-            "created_utc": str(_attr(f, path, "created_utc")),
-            "build_seconds": float(_attr(f, path, "build_seconds")),
-            "spec_digest": str(_attr(f, path, "spec_digest")),
-        }
+    try:
+        with f:
+            spec, arrays, compatible, meta = _load(f, path)
+    except (OSError, KeyError, RuntimeError, ValueError, TypeError) as exc:  # damaged HDF5 metadata or data
+        raise _fail(path, f"damaged ({type(exc).__name__}: {exc})") from exc
     codes = {int(c) for c in CellStatus}
     bad = set(np.unique(arrays["status"]).tolist()) - codes
     if bad:
@@ -311,7 +395,7 @@ def write_checkpoint(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarr
     folder = os.path.dirname(os.path.abspath(path))
     tmp = f"{path}.tmp-{os.getpid()}"
     with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
+        np.savez(fh, **dict(arrays))  # type: ignore[arg-type]
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)

@@ -115,7 +115,8 @@ def query_latency(lib: lodwlib.Library, n: int, seed: int) -> None:
     p50, p99 = np.percentile(times, [50, 99])
     r50 = np.median(rt)
     print(f"\n## Query latency ({n} queries in-process, random surfaces in the grid)")
-    print(f"query: p50 {p50:.1f} us, p99 {p99:.1f} us (goal p99 <= {T_GOALS['p99_us']:.0f} us), max {times.max():.1f} us")
+    print(f"query: p50 {p50:.1f} us, p99 {p99:.1f} us (goal p99 <= {T_GOALS['p99_us']:.0f} us), "
+          f"max {times.max():.1f} us")
     print(f"one 3-DoF ruckig calculation (same run): median {r50:.1f} us; query p50 / ruckig = {p50 / r50:.2f}")
 
 

@@ -44,7 +44,6 @@ def library_datasets(path: str) -> dict:
 
 def assert_same_datasets(a: str, b: str) -> None:
     """Bitwise equality (NaN equal to NaN, dtype and shape included) of all datasets of two files."""
-    import numpy as np
 
     da, db = library_datasets(a), library_datasets(b)
     assert sorted(da) == sorted(db)

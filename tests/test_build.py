@@ -172,7 +172,7 @@ def test_cli_build_one_line_errors(tmp_path) -> None:
 
 
 def test_api_type_errors(tmp_path) -> None:
-    with pytest.raises(BuildError, match="LibrarySpec"):
+    with pytest.raises(lodwlib.InvalidInputError, match="LibrarySpec"):
         build_library({"height": [1.0]}, tmp_path / "a.h5")
     with pytest.raises(lodwlib.InvalidInputError, match="backend"):
         build_library(TINY, tmp_path / "a.h5", backend="threads")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -55,3 +56,59 @@ def test_bad_input_one_line_exit_2(args: list[str]) -> None:
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("lodw: error:"), r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_info_query_plot(tiny_library, tmp_path) -> None:
+    r = _run("info", tiny_library, "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["cells"] == 6 and info["valid"] == 6 and info["axes"] == ["height", "inclination"]
+    assert info["build_seconds"] > 0 and info["file_bytes"] > 0
+    r = _run("info", tiny_library)
+    assert r.returncode == 0 and "6 valid" in r.stdout
+    args = ["query", "--library", tiny_library, "--inclination-deg", "72", "--surface-position", "0.3", "5", "1.2",
+            "--surface-velocity", "0", "2.8", "0"]
+    r = _run(*args, "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    want = lodwlib.Library.open(tiny_library).query([0.3, 5.0, 1.2], [0.0, 2.8, 0.0], math.radians(72))
+    assert out["states"] == want.states.tolist() and out["cover"] == want.cover.tolist()
+    assert out["segment_time"] == want.segment_time and out["extrapolated"] is False
+    assert out["lookup"] == "interpolated" and len(out["cells"]) == 4
+    r = _run(*args)
+    assert r.returncode == 0 and "lookup: interpolated" in r.stdout
+    png = tmp_path / "lib.png"
+    r = _run("plot-library", tiny_library, "--out", str(png), "--inclination-deg", "70", "--height", "1.0")
+    assert r.returncode == 0, r.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_query_default_library() -> None:
+    r = _run("query", "--inclination-deg", "70", "--surface-position", "0", "4", "1.2", "--surface-velocity",
+             "0", "3", "0", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["states"]) == 5 and out["library"].endswith("default.h5")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["query", "--inclination-deg", "70", "--surface-position", "0", "0", "nan", "--surface-velocity", "0", "3",
+         "0"],
+        ["query", "--inclination-deg", "100", "--surface-position", "0", "0", "1", "--surface-velocity", "0", "3",
+         "0"],
+        ["query", "--inclination-deg", "-1", "--surface-position", "0", "0", "1", "--surface-velocity", "0", "3",
+         "0"],
+        ["query", "--inclination-deg", "70", "--surface-position", "0", "0", "--surface-velocity", "0", "3", "0"],
+        ["query", "--inclination-deg", "70", "--surface-position", "0", "0", "1"],
+        ["query", "--library", "/nonexistent.h5", "--inclination-deg", "70", "--surface-position", "0", "0", "1",
+         "--surface-velocity", "0", "3", "0"],
+        ["info", "/nonexistent.h5"],
+        ["plot-library", "/nonexistent.h5", "--out", "/tmp/x.png"],
+    ],
+)
+def test_query_info_errors_one_line(args: list[str]) -> None:
+    r = _run(*args)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("lodw: error:"), r.stderr

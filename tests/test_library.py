@@ -146,3 +146,26 @@ def test_query_result_is_frozen(lib) -> None:
     assert q.surface_position[2] == 1.2
     with pytest.raises(ValueError):
         q.states[0, 0] = 1.0
+
+
+def test_surface_speed_axis(tmp_path) -> None:
+    """With a speed axis the speed coordinate is v . u; blending and clamping act on it like on the others."""
+    spec = lodwlib.LibrarySpec(height=(1.2,), inclination=(math.radians(70.0),), surface_speed=(1.0, 3.0))
+    path = tmp_path / "speed.h5"
+    lodwlib.build_library(spec, path, progress=False)
+    lib = Library.open(path)
+    assert lib.spec.axes == ("height", "inclination", "surface_speed") and lib.data.lodw.shape[:3] == (1, 1, 2)
+    np.testing.assert_allclose(lib.data.target[0, 0, 0, 3:6] - lib.data.target[0, 0, 1, 3:6], [0.0, -2.0, 0.0])
+    phi = math.radians(70.0)
+    q = lib.query([0.0, 0.0, 1.2], [0.0, 2.5, 0.0], phi)
+    assert {c[0]: c[1] for c in q.cells} == {(0, 0, 0): pytest.approx(0.25), (0, 0, 1): pytest.approx(0.75)}
+    if q.lookup == LookupKind.INTERPOLATED:
+        assert lib.data.compatible["surface_speed"][0, 0, 0] == 1
+    # exactly on a speed grid value: the stored chain at that speed, moved by the rule (here only by dx)
+    q = lib.query([0.5, 0.0, 1.2], [0.0, 3.0, 0.0], phi)
+    assert q.cells == (((0, 0, 1), 1.0),)
+    want = transform_waypoints(lib.data.lodw[0, 0, 1], lib.data.target[0, 0, 1],
+                               terminal_state([0.5, 0.0, 1.2], [0.0, 3.0, 0.0], phi), lib.segment_time)
+    np.testing.assert_allclose(q.states, want, atol=1e-12)
+    q = lib.query([0.0, 0.0, 1.2], [0.0, 4.0, 0.0], phi)
+    assert q.extrapolated and q.cells == (((0, 0, 1), 1.0),)

@@ -13,7 +13,14 @@ import pytest
 
 import lodwlib
 from lodwlib import Library, LibraryError
-from lodwlib.storage import SCHEMA_VERSION, read_checkpoint, read_library, write_checkpoint, write_library
+from lodwlib.storage import (
+    SCHEMA_VERSION,
+    _sha256,
+    read_checkpoint,
+    read_library,
+    write_checkpoint,
+    write_library,
+)
 
 
 def test_round_trip_and_schema(tiny_library, tmp_path) -> None:
@@ -39,16 +46,33 @@ def _copy(src: str, dst) -> str:
 
 
 def _edit(path: str, fn) -> str:
+    """Edit the HDF5 content, then re-seal it, so that the content checks (not the seal) must catch it."""
+    from lodwlib.storage import _seal
+
     with h5py.File(path, "r+") as f:
         fn(f)
+    _seal(path)
     return path
+
+
+def _plain_hdf5(path) -> str:
+    with h5py.File(path, "w") as f:
+        f["x"] = np.zeros(3)
+    return str(path)
 
 
 def _set_nan(f: h5py.File) -> None:
     lodw = f["lodw"][()]
     lodw[0, 0, 1, 2] = np.nan
     del f["lodw"]
-    f.create_dataset("lodw", data=lodw)
+    f.create_dataset("lodw", data=lodw).attrs["sha256"] = _sha256(lodw)  # consistent, so the NaN check must act
+
+
+def _reseal(path: str) -> str:
+    from lodwlib.storage import _seal
+
+    _seal(path)
+    return path
 
 
 def _truncate(path: str) -> str:
@@ -76,17 +100,20 @@ def _flip_payload(path: str) -> str:
     "make, match",
     [
         (lambda src, d: str(d / "missing.h5"), "no such file"),
-        (lambda src, d: (d / "text.h5").write_text("not hdf5") and str(d / "text.h5"), "not a readable HDF5"),
-        (lambda src, d: _truncate(_copy(src, d / "t.h5")), "not a readable HDF5|damaged|missing"),
+        (lambda src, d: (d / "text.h5").write_text("not hdf5") and str(d / "text.h5"), "not a lodwlib library"),
+        (lambda src, d: _truncate(_copy(src, d / "t.h5")), "truncated"),
+        (lambda src, d: _plain_hdf5(d / "plain.h5"), "without a lodwlib seal"),
         (lambda src, d: _edit(_copy(src, d / "v.h5"), lambda f: f.attrs.__setitem__("schema_version", 99)),
          "schema_version 99"),
         (lambda src, d: _edit(_copy(src, d / "m.h5"), lambda f: f.__delitem__("cover")), "missing dataset 'cover'"),
         (lambda src, d: _edit(_copy(src, d / "n.h5"), _set_nan), "non-finite"),
         (lambda src, d: _edit(_copy(src, d / "s.h5"), lambda f: f.attrs.__setitem__("spec_json", "{")),
          "spec_json"),
-        (lambda src, d: _flip_payload(_copy(src, d / "c.h5")), "damaged"),
+        (lambda src, d: _flip_payload(_copy(src, d / "c.h5")), "checksum mismatch"),
+        (lambda src, d: _reseal(_flip_payload(_copy(src, d / "c2.h5"))), "damaged"),
     ],
-    ids=["missing", "not-hdf5", "truncated", "schema", "missing-dataset", "nan", "bad-spec", "checksum"],
+    ids=["missing", "not-hdf5", "truncated", "plain-hdf5", "schema", "missing-dataset", "nan", "bad-spec", "seal",
+         "fletcher32"],
 )
 def test_bad_files_raise_library_error(tiny_library, tmp_path, make, match) -> None:
     path = make(tiny_library, tmp_path)
@@ -124,3 +151,17 @@ def test_open_loads_everything(tiny_library, tmp_path) -> None:
     assert np.all(np.isfinite(seq.states))
     assert lib.data.lodw.flags.writeable is False
     assert isinstance(lib.spec, lodwlib.LibrarySpec) and lib.segment_time == lib.spec.scan.segment_time
+
+
+def test_random_bit_flips_never_pass_as_valid(tiny_library, full) -> None:
+    """Every damaged copy either raises LibraryError or (damage in unused bytes) loads the original data."""
+    trials = 400 if full else 120
+    script = os.path.join(os.path.dirname(__file__), "fuzz_library.py")
+    r = subprocess.run([sys.executable, script, tiny_library, str(trials), "5"], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import json
+
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
+    assert set(counts) <= {"LibraryError", "opened, same data"}, counts
+    assert counts.get("LibraryError", 0) > 0 and sum(counts.values()) == trials
