@@ -40,6 +40,9 @@ class _Group(click.Group):
         except LodwError as exc:
             click.echo(f"lodw: error: {exc}", err=True)
             sys.exit(2)
+        except OSError as exc:  # safety net: a file the library did not expect to fail
+            click.echo(f"lodw: error: {exc}", err=True)
+            sys.exit(2)
         except click.exceptions.Abort:
             click.echo("lodw: aborted", err=True)
             sys.exit(1)
@@ -202,5 +205,8 @@ def plot_library(file: str | None, out: str, inclinations: tuple[float, ...], he
     from lodwlib.plotting import plot_library as plot
 
     phis = [_inclination(d) for d in inclinations] or None
+    for h in heights:
+        if not math.isfinite(h):
+            raise click.BadParameter(f"must be finite, got {h:g}", param_hint="--height")
     plot(Library.open(file), out, inclinations=phis, heights=list(heights) or None)
     click.echo(f"wrote {out}")

@@ -13,6 +13,8 @@ Used by the library build and the simulation runner.  Two backends:
 from __future__ import annotations
 
 import contextlib
+import queue
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -21,10 +23,15 @@ from joblib.externals.loky.process_executor import TerminatedWorkerError
 
 from .errors import InvalidInputError, LodwError
 
-__all__ = ["BACKENDS", "WorkerDiedError", "parallel_map"]
+__all__ = ["BACKENDS", "DASK_POLL_SECONDS", "SCHEDULER_CONNECT_TIMEOUT", "WorkerDiedError", "check_options",
+           "parallel_map"]
 
 #: Accepted values of ``backend``.
 BACKENDS = ("loky", "dask")
+#: How often (s) the dask path checks for tasks lost with their workers.
+DASK_POLL_SECONDS = 0.5
+#: How long (dask duration string) to wait when connecting to a dask scheduler.
+SCHEDULER_CONNECT_TIMEOUT = "10s"
 
 
 class WorkerDiedError(LodwError):
@@ -49,8 +56,8 @@ def _dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
         raise LodwError("backend 'dask' needs dask.distributed: pip install 'lodwlib[dask]'") from exc
     if scheduler is not None:
         try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
+            client = Client(scheduler, timeout=SCHEDULER_CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
             raise LodwError(f"cannot connect to the dask scheduler at {scheduler!r}: {exc}") from exc
         with client:
             yield client
@@ -58,6 +65,55 @@ def _dask_client(jobs: int, scheduler: str | None) -> Iterator[Any]:
     with LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         with Client(cluster) as client:
             yield client
+
+
+def _failed_by_dead_workers(client: Any) -> list[str]:
+    """Keys of the client's tasks that dask gave up on because their workers died (``KilledWorker``)."""
+    from distributed import KilledWorker
+
+    out = []
+    for key, state in list(client.futures.items()):
+        if getattr(state, "status", None) == "error" and isinstance(getattr(state, "exception", None), KilledWorker):
+            out.append(str(key))
+    return out
+
+
+def _dask_map(calls: Iterator[Any], jobs: int, scheduler: str | None) -> Iterator[Any]:
+    """joblib's dask backend, watched: a task whose workers all died raises instead of hanging.
+
+    joblib's dask backend never reports a task that dask marks failed with
+    ``KilledWorker`` (the retrieval waits forever), so the results are pumped
+    from a thread while this generator polls the client every
+    :data:`DASK_POLL_SECONDS` for such tasks.
+    """
+    with _dask_client(jobs, scheduler) as client, joblib.parallel_config(backend="dask"):
+        results = joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
+        box: queue.Queue[tuple[str, Any]] = queue.Queue()
+
+        def pump() -> None:
+            try:
+                for item in results:
+                    box.put(("result", item))
+                box.put(("end", None))
+            except BaseException as exc:  # noqa: BLE001 - handed to the consumer thread
+                box.put(("error", exc))
+
+        threading.Thread(target=pump, name="lodwlib-dask-pump", daemon=True).start()
+        while True:
+            try:
+                kind, value = box.get(timeout=DASK_POLL_SECONDS)
+            except queue.Empty:
+                dead = _failed_by_dead_workers(client)
+                if dead:
+                    raise WorkerDiedError(f"dask gave up on {len(dead)} task(s) after their workers died "
+                                          f"(KilledWorker: {dead[0]})") from None
+                continue
+            if kind == "result":
+                yield value
+            elif kind == "end":
+                return
+            else:
+                raise value
 
 
 def parallel_map(
@@ -92,8 +148,7 @@ def parallel_map(
     calls = (joblib.delayed(fn)(*task) for task in tasks)
     try:
         if backend == "dask":
-            with _dask_client(jobs, scheduler), joblib.parallel_config(backend="dask"):
-                yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
+            yield from _dask_map(calls, jobs, scheduler)
         else:
             yield from joblib.Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")(calls)
     except TerminatedWorkerError as exc:

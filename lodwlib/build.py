@@ -18,24 +18,25 @@ its checkpoint, whichever run computed it.
 
 from __future__ import annotations
 
-import contextlib
 import datetime
 import json
+import math
 import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
-from . import _parallel, _ruckig
+from . import _parallel
+from ._atomic import TEMP_MARK, atomic_path, exclusive_lock, remove_stale_temps, temp_path
 from ._version import __version__
+from .blending import edge_compatibility
 from .dynamics import terminal_state
-from .errors import BuildError, InvalidInputError, LibraryError
-from .library import blend_chains
+from .errors import BuildError, InvalidInputError, LibraryError, LodwError
 from .libspec import CellStatus, LibrarySpec
 from .storage import (
     LibraryData,
@@ -47,14 +48,9 @@ from .storage import (
 )
 from .waypoints import InfeasibleSurfaceError, NoFeasibleWaypointError, compute_lodws
 
-__all__ = ["BLEND_CHECK_WEIGHTS", "BuildReport", "CellResult", "build_library", "compute_cell",
-           "edge_compatibility"]
-
-#: Blend weights at which an edge's chains are checked for reachability.
-BLEND_CHECK_WEIGHTS = (0.25, 0.5, 0.75)
+__all__ = ["BuildReport", "CellResult", "build_library", "compute_cell"]
 
 _MANIFEST = "manifest.json"
-_LOCK = "lock"
 
 
 @dataclass(frozen=True)
@@ -131,8 +127,9 @@ class CellResult:
                                                and np.all(np.isfinite(arrays["cover"]))):
             raise LibraryError("checkpoint of a valid cell holds non-finite values")
         return cls(
-            index=tuple(index), status=status, lodw=arrays["lodw"].astype(np.float64),
-            cover=arrays["cover"].astype(np.float64), target=arrays["target"].astype(np.float64),
+            index=tuple(index), status=status, lodw=arrays["lodw"].astype(np.float64, copy=False),
+            cover=arrays["cover"].astype(np.float64, copy=False),
+            target=arrays["target"].astype(np.float64, copy=False),
             failed_link=int(arrays["failed_link"]), candidates=arrays["candidates"],
             feasible=arrays["feasible"], fallback=arrays["fallback"], seconds=float(arrays["seconds"]),
         )
@@ -146,6 +143,11 @@ def compute_cell(spec: LibrarySpec, index: tuple[int, ...]) -> CellResult:
     spec : LibrarySpec
     index : tuple of int
         Grid index of the cell.
+
+    Returns
+    -------
+    CellResult
+        ``VALID`` with the chain, or another status with NaN chain and cover.
     """
     t0 = time.perf_counter()
     h, phi, v_s = spec.cell_surface(index)
@@ -179,55 +181,6 @@ def _run_cell(fn: Callable[[LibrarySpec, tuple[int, ...]], CellResult], spec: Li
         return index, fn(spec, index), ""
     except Exception as exc:  # noqa: BLE001 - reported to the user with the cell it came from
         return index, None, f"{type(exc).__name__}: {exc}"
-
-
-def edge_compatibility(spec: LibrarySpec, lodw: np.ndarray, target: np.ndarray,
-                       status: np.ndarray) -> dict[str, np.ndarray]:
-    """Which grid edges may be blended at query time.
-
-    An edge (two neighbouring cells along one axis) is compatible when both
-    cells are valid and, at each of :data:`BLEND_CHECK_WEIGHTS`, the chain
-    :func:`~lodwlib.library.blend_chains` makes for the intermediate surface
-    is reachable segment by segment (ruckig oracle, ground included).
-
-    Parameters
-    ----------
-    lodw : (*G, N+1, 9)
-    target : (*G, 9)
-    status : (*G,)
-
-    Returns
-    -------
-    dict of axis -> uint8 array
-        Grid shape with that axis one shorter.
-    """
-    T = spec.scan.segment_time
-    coords = [getattr(spec, a) for a in spec.axes]
-    valid = status == CellStatus.VALID
-    out = {}
-    for ax, name in enumerate(spec.axes):
-        shape = list(spec.shape)
-        shape[ax] -= 1
-        comp = np.zeros(shape, dtype=np.uint8)
-        for lo in np.ndindex(*shape):
-            hi = lo[:ax] + (lo[ax] + 1,) + lo[ax + 1:]
-            if not (valid[lo] and valid[hi]):
-                continue
-            ok = True
-            for w in BLEND_CHECK_WEIGHTS:
-                point = [c[i] for c, i in zip(coords, lo, strict=True)]
-                point[ax] = (1.0 - w) * coords[ax][lo[ax]] + w * coords[ax][hi[ax]]
-                speed = point[2] if len(point) > 2 else None
-                new_target = terminal_state([0.0, 0.0, point[0]], spec.canonical_velocity(speed), point[1], spec.scan)
-                chain = blend_chains(np.stack([lodw[lo], lodw[hi]]), np.stack([target[lo], target[hi]]),
-                                     np.array([1.0 - w, w]), new_target, T)
-                if not all(_ruckig.state_reachable(chain[k], chain[k - 1], T, spec.limits)
-                           for k in range(1, chain.shape[0])):
-                    ok = False
-                    break
-            comp[lo] = ok
-        out[name] = comp
-    return out
 
 
 @dataclass(frozen=True)
@@ -268,26 +221,16 @@ def _checkpoint_path(partial: str, index: tuple[int, ...]) -> str:
     return os.path.join(partial, "cell-" + "-".join(str(i) for i in index) + ".npz")
 
 
-@contextlib.contextmanager
-def _locked(partial: str) -> Iterator[None]:
-    """Exclusive lock on the partial folder: two builds cannot write the same checkpoints."""
-    fd = os.open(os.path.join(partial, _LOCK), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            import fcntl
-
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # pragma: no cover - not POSIX
-            pass
-        except OSError as exc:
-            raise BuildError(f"another build is writing {partial!r}") from exc
-        yield
-    finally:
-        os.close(fd)
-
-
 def _manifest(spec: LibrarySpec) -> dict[str, str]:
     return {"spec_digest": spec.digest(), "lodwlib_version": __version__, "spec_json": spec.to_json()}
+
+
+def _remove_trash(partial: str) -> None:
+    """Delete partial folders left half-removed by a build killed during its final cleanup."""
+    folder, name = os.path.split(partial)
+    for entry in os.listdir(folder):
+        if entry.startswith(f".{name}{TEMP_MARK}") and os.path.isdir(os.path.join(folder, entry)):
+            shutil.rmtree(os.path.join(folder, entry))
 
 
 def _prepare(spec: LibrarySpec, out: str, partial: str, resume: bool, force: bool) -> None:
@@ -313,19 +256,13 @@ def _prepare(spec: LibrarySpec, out: str, partial: str, resume: bool, force: boo
                                  f"{'spec' if key == 'spec_digest' else 'lodwlib version'}; use --force to restart")
         return
     os.makedirs(partial, exist_ok=True)
-    tmp = f"{mpath}.tmp-{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
+    with atomic_path(mpath) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         json.dump(want, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, mpath)
 
 
 def _scan_checkpoints(spec: LibrarySpec, partial: str) -> tuple[list[tuple[int, ...]], int]:
     """Cells still to compute, and how many checkpoints were corrupt (deleted)."""
-    for name in os.listdir(partial):
-        if ".tmp-" in name:
-            os.unlink(os.path.join(partial, name))
+    remove_stale_temps(partial)
     todo, corrupt = [], 0
     for index in spec.cells():
         path = _checkpoint_path(partial, index)
@@ -341,12 +278,38 @@ def _scan_checkpoints(spec: LibrarySpec, partial: str) -> tuple[list[tuple[int, 
     return todo, corrupt
 
 
-def _clean_stale_outputs(out: str) -> None:
-    folder, name = os.path.split(out)
-    prefix = f".{name}.tmp-"
-    for entry in os.listdir(folder):
-        if entry.startswith(prefix):
-            os.unlink(os.path.join(folder, entry))
+def _run_cells(spec: LibrarySpec, partial: str, todo: list[tuple[int, ...]], reused: int, jobs: int, backend: str,
+               scheduler: str | None, show: bool,
+               cell_function: Callable[[LibrarySpec, tuple[int, ...]], CellResult]) -> int:
+    """Compute ``todo`` in parallel, checkpointing each cell as it arrives; returns how many were computed.
+
+    A cell that raises does not stop the others: every other result is still
+    received and checkpointed, then one :class:`BuildError` lists the failures.
+    """
+    digest = spec.digest()
+    done = 0
+    failures: list[str] = []
+    results = _parallel.parallel_map(_run_cell, ((cell_function, spec, ix) for ix in todo),
+                                     jobs=jobs, backend=backend, scheduler=scheduler)
+    with tqdm(total=spec.n_cells, initial=reused, disable=not show, unit="cell", desc="lodw build",
+              file=sys.stderr) as bar:
+        try:
+            for index, cell, error in results:
+                if cell is None:
+                    h, phi, _ = spec.cell_surface(index)
+                    failures.append(f"cell {list(index)} (height {h:g} m, inclination {math.degrees(phi):g} deg) "
+                                    f"failed: {error}")
+                    continue
+                write_checkpoint(_checkpoint_path(partial, index), cell.to_arrays(digest))
+                done += 1
+                bar.update(1)
+        except _parallel.WorkerDiedError as exc:
+            failures.append(str(exc))
+    if failures:
+        more = f" (and {len(failures) - 3} more)" if len(failures) > 3 else ""
+        raise BuildError("; ".join(failures[:3]) + more + f"; {reused + done} finished cells are kept in "
+                         f"{partial!r}, rerun with --resume")
+    return done
 
 
 def _assemble(spec: LibrarySpec, partial: str) -> tuple[LibraryData, float]:
@@ -436,41 +399,28 @@ def build_library(
     if not os.path.isdir(folder):
         raise BuildError(f"output folder {folder!r} does not exist")
     partial = out + ".partial"
-    if resume and not force and not os.path.exists(partial) and os.path.exists(out):
-        return _already_built(spec, out, t0)
-    _prepare(spec, out, partial, resume, force)
-    with _locked(partial):
-        _clean_stale_outputs(out)
+    # the lock sits beside the output, so that --force cannot delete a running build's checkpoints
+    with exclusive_lock(out + ".lock", f"{out!r} (a build is running)", BuildError):
+        _remove_trash(partial)
+        remove_stale_temps(folder, os.path.basename(out))
+        if resume and not force and not os.path.exists(partial) and os.path.exists(out):
+            return _already_built(spec, out, t0)
+        _prepare(spec, out, partial, resume, force)
         todo, corrupt = _scan_checkpoints(spec, partial)
         reused = spec.n_cells - len(todo)
         show = sys.stderr.isatty() if progress is None else progress
-        digest = spec.digest()
-        done = 0
-        results = _parallel.parallel_map(_run_cell, ((cell_function, spec, ix) for ix in todo),
-                                         jobs=jobs, backend=backend, scheduler=scheduler)
-        with tqdm(total=spec.n_cells, initial=reused, disable=not show, unit="cell", desc="lodw build",
-                  file=sys.stderr) as bar:
-            try:
-                for index, cell, error in results:
-                    if cell is None:
-                        h, phi, _ = spec.cell_surface(index)
-                        raise BuildError(
-                            f"cell {list(index)} (height {h:g} m, inclination {np.degrees(phi):g} deg) failed: "
-                            f"{error}; {reused + done} finished cells are kept in {partial!r}, rerun with --resume"
-                        )
-                    write_checkpoint(_checkpoint_path(partial, index), cell.to_arrays(digest))
-                    done += 1
-                    bar.update(1)
-            except _parallel.WorkerDiedError as exc:
-                raise BuildError(f"{exc}; {reused + done} finished cells are kept in {partial!r}, "
-                                 "rerun with --resume") from exc
-            finally:
-                close = getattr(results, "close", None)
-                if close is not None:
-                    close()
+        try:
+            done = _run_cells(spec, partial, todo, reused, jobs, backend, scheduler, show, cell_function)
+        except LodwError:
+            if not any(name.startswith("cell-") for name in os.listdir(partial)):
+                shutil.rmtree(partial)  # nothing to resume: do not block the next plain build
+            raise
         data, cell_seconds = _assemble(spec, partial)
         write_library(out, data)
-        invalid = int(np.sum(data.status != CellStatus.VALID))
-    shutil.rmtree(partial)
+        # rename first (atomic): a kill during the removal leaves no partial build to resume
+        trash = temp_path(partial, hidden=True)
+        os.replace(partial, trash)
+        shutil.rmtree(trash)
+    invalid = int(np.sum(data.status != CellStatus.VALID))
     return BuildReport(path=out, cells=spec.n_cells, computed=done, reused=reused, corrupt=corrupt,
                        invalid=invalid, cell_seconds=cell_seconds, wall_seconds=time.perf_counter() - t0)

@@ -20,6 +20,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 
 from . import _toml
+from ._atomic import atomic_path
 from ._validation import as_finite_array, as_finite_float, as_positive_float
 from .constants import GRAVITY
 from .errors import InvalidInputError
@@ -338,13 +339,8 @@ _SECTIONS: dict[str, type[_Settings]] = {
 def write_toml(path: str | os.PathLike[str], tables: Mapping[str, Mapping[str, Any]], header: str = "") -> None:
     """Write ``{table: {key: value}}`` to a TOML file atomically (temp file, fsync, rename)."""
     text = _toml.dumps(tables, header=header)
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as fh:
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def save_config(path: str | os.PathLike[str], *settings: _Settings, header: str = "") -> None:
@@ -366,7 +362,7 @@ def load_config(path: str | os.PathLike[str]) -> dict[str, Any]:
             raw = tomllib.load(fh)
     except OSError as exc:
         raise InvalidInputError(f"cannot read config file {os.fspath(path)!r}: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise InvalidInputError(f"config file {os.fspath(path)!r} is not valid TOML: {exc}") from exc
     out: dict[str, Any] = {}
     for key, body in raw.items():

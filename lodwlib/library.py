@@ -18,8 +18,9 @@ calls:
    detected position, velocity and inclination): waypoint ``k`` moves by
    ``exp(-A k T) [dp, dv, 0]``, and ``states[0]`` is the exact target.
 
-:func:`blend_chains` is the one implementation of steps 2-3; the build uses
-it too when it decides compatibility.
+:func:`lodwlib.blending.blend_chains` is the one implementation of steps
+2-3 (the build uses it when it decides compatibility); a query computes the
+same with per-cell precomputed ``chain - M target`` (see its Notes).
 """
 
 from __future__ import annotations
@@ -35,26 +36,35 @@ from typing import Any
 import numpy as np
 
 from ._validation import as_finite_array, as_finite_float
+from .blending import finish_blend, shift_matrix
 from .dynamics import terminal_state_unchecked
-from .errors import LodwError
+from .errors import InvalidInputError, LodwError
 from .libspec import CellStatus, LibrarySpec
 from .storage import LibraryData, read_library
 from .waypoints import LodwSequence, LookupKind
 
-__all__ = ["Library", "NoLibraryEntryError", "blend_chains", "default_library_path"]
+__all__ = ["Library", "NoLibraryEntryError", "default_library_path"]
 
 
-def _vector3(value: Any, name: str) -> list[float]:
-    """A finite 3-vector as a list of floats (fast path of :func:`as_finite_array` for the lookup)."""
+#: Bound on each coordinate of a queried surface position (m); beyond it the arithmetic loses meaning.
+MAX_QUERY_POSITION = 1e6
+#: Bound on each component of a queried surface velocity (m/s).
+MAX_QUERY_SPEED = 1e3
+
+
+def _vector3(value: Any, name: str, bound: float) -> list[float]:
+    """A finite 3-vector with ``|x_i| <= bound``, as floats (fast path of :func:`as_finite_array`)."""
     if isinstance(value, np.ndarray) and value.shape == (3,) and value.dtype.kind in "fiu":
         xyz = value.tolist()
     elif isinstance(value, (list, tuple)) and len(value) == 3 and all(type(c) in (float, int) for c in value):
         xyz = list(value)
     else:
-        return as_finite_array(value, name, (3,)).tolist()
+        xyz = as_finite_array(value, name, (3,)).tolist()
     x, y, z = (float(c) for c in xyz)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         as_finite_array(value, name, (3,))  # raises with the standard message
+    if max(abs(x), abs(y), abs(z)) > bound:
+        raise InvalidInputError(f"{name} components must be within +-{bound:g}, got {[x, y, z]}")
     return [x, y, z]
 
 
@@ -65,60 +75,6 @@ class NoLibraryEntryError(LodwError):
 def default_library_path() -> Path:
     """Path of the shipped default library (``data/default.h5``, installed as package ``lodwlib_data``)."""
     return Path(str(importlib.resources.files("lodwlib_data") / "default.h5"))
-
-
-def _shift_matrix(n1: int, T: float) -> np.ndarray:
-    """``M`` of shape ``(n1 * 9, 9)``: row block ``k`` maps a target ``x`` to ``exp(-A k T) [p, v, 0]``."""
-    m = np.zeros((n1, 9, 9))
-    eye = np.eye(3)
-    for k in range(n1):
-        m[k, 0:3, 0:3] = eye
-        m[k, 0:3, 3:6] = -k * T * eye
-        m[k, 3:6, 3:6] = eye
-    return m.reshape(n1 * 9, 9)
-
-
-def blend_chains(
-    chains: np.ndarray, targets: np.ndarray, weights: np.ndarray, new_target: np.ndarray, T: float
-) -> np.ndarray:
-    """Blend chains with weights and move the blend to ``new_target`` (Property 2).
-
-    Parameters
-    ----------
-    chains : (m, N+1, 9)
-        Chains of the cells, each at its canonical target ``targets[i]``.
-    targets : (m, 9)
-    weights : (m,)
-        Non-negative, summing to 1.
-    new_target : (9,)
-        The exact target of the query.
-    T : s
-        Segment time.
-
-    Returns
-    -------
-    (N+1, 9) ndarray
-        ``sum_i w_i chains[i]``, with waypoint ``k`` moved by
-        ``exp(-A k T) [dp, dv, 0]`` where ``(dp, dv)`` is ``new_target`` minus
-        the blended target; row 0 is ``new_target`` (its acceleration too).
-
-    Notes
-    -----
-    Equivalently ``sum_i w_i (chains[i] - M targets[i]) + M new_target`` with
-    ``M`` the linear map above; :class:`Library` stores ``chains[i] - M
-    targets[i]`` per cell so that a query is one weighted sum and one
-    matrix-vector product.
-    """
-    m, n1, _ = chains.shape
-    shift = _shift_matrix(n1, T)
-    anchored = chains.reshape(m, -1) - targets @ shift.T
-    return _finish(weights @ anchored, shift, new_target, n1)
-
-
-def _finish(blended_anchored: np.ndarray, shift: np.ndarray, new_target: np.ndarray, n1: int) -> np.ndarray:
-    out = (blended_anchored + shift @ new_target).reshape(n1, 9)
-    out[0] = new_target
-    return out
 
 
 class Library:
@@ -150,13 +106,14 @@ class Library:
         n_cells = int(np.prod(shape))
         n1 = data.lodw.shape[-2]
         self._n1 = n1
-        self._shift = _shift_matrix(n1, self.segment_time)
+        self._shift = shift_matrix(n1, self.segment_time)
         chains = data.lodw.reshape(n_cells, n1 * 9)
         #: per cell ``chain - M target`` (see :func:`blend_chains`)
         self._anchored = chains - data.target.reshape(n_cells, 9) @ self._shift.T
         self._coords = [g.tolist() for g in self.grid.values()]
         self._cover = data.cover.reshape(n_cells, -1)
         self._valid = (data.status == CellStatus.VALID).reshape(-1).tolist()
+        # cover[1] ranks fallback candidates; invalid cells (NaN) are never candidates, -1 just keeps it a float
         self._cover1 = np.nan_to_num(self._cover[:, 1], nan=-1.0).tolist()
         self._strides = [int(s) for s in np.cumprod((1,) + shape[::-1])[-2::-1]]
         self._compatible = [data.compatible[a] for a in data.spec.axes]
@@ -249,8 +206,8 @@ class Library:
         NoLibraryEntryError
             Every neighbouring cell is invalid.
         """
-        p = _vector3(surface_position, "surface_position")
-        v = _vector3(surface_velocity, "surface_velocity")
+        p = _vector3(surface_position, "surface_position", MAX_QUERY_POSITION)
+        v = _vector3(surface_velocity, "surface_velocity", MAX_QUERY_SPEED)
         phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
         coords = [p[2], phi]
         if self._direction is not None:
@@ -276,7 +233,7 @@ class Library:
         w = np.array(weights)
         pa, va = np.array(p), np.array(v)
         target = terminal_state_unchecked(p, v, phi, self.spec.scan)
-        states = _finish(w @ self._anchored[flats], self._shift, target, self._n1)
+        states = finish_blend(w @ self._anchored[flats], self._shift, target, self._n1)
         cover = w @ self._cover[flats]
         main = flats[max(range(len(weights)), key=weights.__getitem__)]
         states.flags.writeable = False
@@ -291,6 +248,11 @@ class Library:
 
     def chain(self, index: tuple[int, ...]) -> LodwSequence:
         """The stored chain of one cell, at its canonical target.
+
+        Parameters
+        ----------
+        index : tuple of int
+            Grid index ``(height, inclination[, surface_speed])``.
 
         Raises
         ------

@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from .config import ScanSpec, Uncertainty, VehicleLimits, _grid, load_config, resolve, write_toml
+from .constants import HEIGHT_LIMIT
 from .errors import InvalidInputError
 
-__all__ = ["AXES", "CellStatus", "LibrarySpec"]
+__all__ = ["AXES", "PRESETS", "CellStatus", "LibrarySpec"]
 
 #: Grid axes in file order; ``surface_speed`` is optional.
 AXES = ("height", "inclination", "surface_speed")
@@ -54,8 +55,8 @@ def _axis(value: Any, name: str) -> tuple[float, ...]:
     out = _grid(value, name)
     if name == "inclination" and not (0.0 <= out[0] and out[-1] <= math.pi / 2):
         raise InvalidInputError(f"inclination values must be in [0, pi/2] rad, got {out}")
-    if name == "height" and not all(-1e4 <= h <= 1e4 for h in out):
-        raise InvalidInputError(f"height values must be in [-1e4, 1e4] m, got {out}")
+    if name == "height" and not all(-HEIGHT_LIMIT <= h <= HEIGHT_LIMIT for h in out):
+        raise InvalidInputError(f"height values must be in [-{HEIGHT_LIMIT:g}, {HEIGHT_LIMIT:g}] m, got {out}")
     return out
 
 

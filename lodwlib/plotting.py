@@ -112,5 +112,9 @@ def plot_library(
     fig.suptitle(f"LODW chains relative to the moving surface (T = {T:g} s, N = {library.spec.scan.n_waypoints}; "
                  "dots: waypoints)")
     fig.tight_layout()
-    fig.savefig(os.fspath(out), dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(os.fspath(out), dpi=110)
+    except (OSError, ValueError) as exc:  # missing folder, unknown image format
+        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
+    finally:
+        plt.close(fig)

@@ -35,14 +35,18 @@ from typing import Any
 import h5py
 import numpy as np
 
+from ._atomic import atomic_path
 from .errors import LibraryError, LodwError
 from .libspec import CellStatus, LibrarySpec
 
 __all__ = [
     "CELL_DATASETS",
     "FORMAT_NAME",
-    "SCHEMA_VERSION",
     "LibraryData",
+    "SCHEMA_VERSION",
+    "SEAL_MAGIC",
+    "UNITS",
+    "USERBLOCK_SIZE",
     "empty_cell_arrays",
     "read_checkpoint",
     "read_library",
@@ -164,26 +168,26 @@ def _seal(path: str) -> None:
         fh.write(header.ljust(USERBLOCK_SIZE, b"\0"))
 
 
-def _check_seal(path: str) -> None:
-    """Verify the seal before HDF5 parses anything: some damaged files hang or crash the HDF5 library."""
-    with open(path, "rb") as fh:
-        head = fh.read(USERBLOCK_SIZE)
+def _check_seal(path: str) -> int:
+    """Verify the seal before HDF5 parses anything (some damaged files hang or crash the HDF5 library).
+
+    Returns the file size in bytes.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(USERBLOCK_SIZE)
+        actual = _file_sha256(path)
+        size = os.path.getsize(path)
+    except OSError as exc:
+        raise _fail(path, f"cannot be read: {exc}") from exc
     if not head.startswith(SEAL_MAGIC):
         if head.startswith(b"\x89HDF"):
             raise _fail(path, "an HDF5 file without a lodwlib seal (not written by lodwlib)")
         raise _fail(path, "not a lodwlib library file (no lodwlib seal; not HDF5, or truncated)")
     want = head[len(SEAL_MAGIC):len(SEAL_MAGIC) + 64].decode("ascii", "replace")
-    if _file_sha256(path) != want:
+    if actual != want:
         raise _fail(path, "damaged or truncated (file checksum mismatch)")
-
-
-def _fsync(path: str) -> None:
-    """fsync a file or a folder (a folder's entry list, after a rename)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    return size
 
 
 def _sha256(arr: np.ndarray) -> str:
@@ -227,12 +231,9 @@ def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
     LibraryError
         The written file does not read back equal (nothing is published).
     """
-    path = os.path.abspath(os.fspath(path))
-    folder, name = os.path.split(path)
-    tmp = os.path.join(folder, f".{name}.tmp-{os.getpid()}")
     spec = data.spec
     ndim = len(spec.shape)
-    try:
+    with atomic_path(path, hidden=True) as tmp:
         with h5py.File(tmp, "w", libver=("earliest", "latest"), userblock_size=USERBLOCK_SIZE) as f:
             f.attrs["format"] = FORMAT_NAME
             f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
@@ -258,17 +259,11 @@ def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
             for section in ("scan", "limits", "uncertainty"):
                 _typed_attrs(cfg.create_group(section), getattr(spec, section).to_dict())
         _seal(tmp)
-        _fsync(tmp)
-        back = read_library(tmp)
+        back = read_library(tmp).arrays()
         for key, want in data.arrays().items():
-            got = back.arrays()[key]
+            got = back[key]
             if got.shape != want.shape or got.dtype != want.dtype or not np.array_equal(got, want, equal_nan=True):
-                raise LibraryError(f"{path}: dataset {key} did not read back equal; nothing was published")
-        os.replace(tmp, path)
-        _fsync(folder)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+                raise LibraryError(f"{os.fspath(path)}: dataset {key} did not read back equal; nothing was published")
 
 
 def _fail(path: str, problem: str) -> LibraryError:
@@ -301,6 +296,23 @@ def _attr(f: h5py.File, path: str, key: str) -> Any:
     return val.decode() if isinstance(val, bytes) else val
 
 
+def _check_typed_attrs(f: h5py.File, path: str, spec: LibrarySpec) -> None:
+    """The typed copies of the spec (what a reader without JSON uses) must agree with ``spec_json``."""
+    axes = [a.decode() if isinstance(a, bytes) else str(a) for a in np.atleast_1d(_attr(f, path, "axes"))]
+    if axes != list(spec.axes):
+        raise _fail(path, f"attribute 'axes' {axes} disagrees with spec_json {list(spec.axes)}")
+    for key, want in (("segment_time", spec.scan.segment_time), ("n_waypoints", spec.scan.n_waypoints)):
+        if _attr(f, path, key) != want:
+            raise _fail(path, f"attribute {key!r} disagrees with spec_json")
+    for section in ("scan", "limits", "uncertainty"):
+        group = f.get(f"config/{section}")
+        if not isinstance(group, h5py.Group):
+            raise _fail(path, f"missing group 'config/{section}'")
+        for key, want in getattr(spec, section).to_dict().items():
+            if key not in group.attrs or not np.array_equal(np.asarray(group.attrs[key]), np.asarray(want)):
+                raise _fail(path, f"attribute config/{section}/{key} disagrees with spec_json")
+
+
 def _load(f: h5py.File, path: str) -> tuple[LibrarySpec, dict[str, np.ndarray], dict[str, np.ndarray], dict[str, Any]]:
     """Read and check everything of an open library file (raises LibraryError, or h5py's errors)."""
     fmt = _attr(f, path, "format")
@@ -316,6 +328,7 @@ def _load(f: h5py.File, path: str) -> tuple[LibrarySpec, dict[str, np.ndarray], 
         spec = LibrarySpec.from_dict(json.loads(spec_json))
     except (LodwError, ValueError, TypeError) as exc:
         raise _fail(path, f"spec_json is invalid: {exc}") from exc
+    _check_typed_attrs(f, path, spec)
     shape = spec.shape
     n = spec.scan.n_waypoints
     for axis, coords in spec.grid.items():
@@ -362,7 +375,7 @@ def read_library(path: str | os.PathLike[str]) -> LibraryData:
         raise _fail(path, "no such file")
     if os.path.isdir(path):
         raise _fail(path, "is a directory")
-    _check_seal(path)
+    size = _check_seal(path)
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
@@ -384,22 +397,15 @@ def read_library(path: str | os.PathLike[str]) -> LibraryData:
     if not np.all(np.isfinite(arrays["target"])):
         raise _fail(path, "non-finite value(s) in 'target'")
     meta["path"] = os.path.abspath(path)
-    meta["file_bytes"] = os.path.getsize(path)
+    meta["file_bytes"] = size
     return LibraryData(spec=spec, compatible=compatible, meta=meta, **arrays)
 
 
 # ------------------------------------------------------------------ checkpoints
 def write_checkpoint(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> None:
     """Write one cell's arrays durably: temp name, fsync, rename, fsync the folder."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "wb") as fh:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **dict(arrays))  # type: ignore[arg-type]
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    _fsync(folder)
 
 
 def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

@@ -20,6 +20,7 @@ import numpy as np
 from . import _ruckig
 from ._validation import as_finite_array, as_finite_float
 from .config import ScanSpec, Uncertainty, VehicleLimits, resolve
+from .constants import HEIGHT_LIMIT
 from .cover import _batch_probability, exact_probability
 from .dynamics import surface_frame, terminal_state
 from .errors import InvalidInputError, LodwError
@@ -235,7 +236,7 @@ def compute_lodws(
     spec = resolve(spec, ScanSpec, "spec")
     lim = resolve(limits, VehicleLimits, "limits")
     unc = resolve(uncertainty, Uncertainty, "uncertainty")
-    h = as_finite_float(height, "height", -1e4, 1e4)
+    h = as_finite_float(height, "height", -HEIGHT_LIMIT, HEIGHT_LIMIT)
     phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
     xy = as_finite_array(horizontal_position, "horizontal_position", (2,))
     p_s = np.array([xy[0], xy[1], h])

@@ -82,6 +82,22 @@ def interpolation_quality(lib: lodwlib.Library, n: int, seed: int, jobs: int) ->
           f"min {r.min():.4f}, mean {r.mean():.4f}")
     print(f"interpolated chains reachable segment by segment: {np.mean(reach) * 100:.1f}% "
           f"({int(np.sum(reach))}/{len(reach)}; goal >= {T_GOALS['reachable'] * 100:.0f}%)")
+    # the same chains at random positions and velocities (Property 2 moves them; the ground is not part of the rule)
+    for label, vz_std in (("horizontal surface velocity 1-3 m/s", 0.0), ("and vertical velocity ~ N(0, 0.1) m/s", 0.1)):
+        ok, total = 0, 0
+        for h, phi, cover, _ in direct:
+            if cover is None:
+                continue
+            p = np.array([rng.uniform(-1, 1), rng.uniform(-10, 10), h])
+            v = np.array([rng.normal(0, 0.1), rng.uniform(1.0, 3.0), rng.normal(0, vz_std) if vz_std else 0.0])
+            try:
+                q = lib.query(p, v, phi)
+            except lodwlib.NoLibraryEntryError:
+                continue
+            total += 1
+            ok += all(lodwlib.reachable(q.states[k], q.states[k - 1], T, spec.limits)
+                      for k in range(1, q.states.shape[0]))
+        print(f"  same points, random position, {label}: {ok / total * 100:.1f}% reachable ({ok}/{total})")
     worst = sorted(details, reverse=True)[:5]
     print("worst regrets: " + "; ".join(f"{d[0]:.3f} at h={d[1]:.2f} m phi={d[2]:.1f} deg ({d[3]}, "
                                         f"reachable={d[4]})" for d in worst))

@@ -40,6 +40,25 @@ def test_dask_local_cluster_same_file(tiny_library, tmp_path) -> None:
     assert_same_datasets(tiny_library, str(out))
 
 
+def test_dask_worker_death_is_reported_and_resumable(tiny_library, tmp_path) -> None:
+    """joblib's dask backend would wait forever for a task dask gave up on; lodwlib reports it."""
+    pytest.importorskip("dask.distributed")
+    out = tmp_path / "dask-die.h5"
+    with pytest.raises(BuildError, match="workers died.*--resume"):
+        build_library(TINY, out, jobs=2, backend="dask", cell_function=crashy.die_on_cell, progress=False)
+    rep = build_library(TINY, out, resume=True, progress=False)
+    assert rep.reused >= 1 and rep.corrupt == 0
+    assert_same_datasets(tiny_library, str(out))
+
+
+def test_bad_scheduler_leaves_nothing_behind(tmp_path) -> None:
+    pytest.importorskip("dask.distributed")
+    out = tmp_path / "sched.h5"
+    with pytest.raises(lodwlib.LodwError, match="dask scheduler"):
+        build_library(TINY, out, backend="dask", scheduler="nonsense", progress=False)
+    assert not os.path.exists(str(out) + ".partial") and not out.exists()
+
+
 def test_refuses_to_overwrite_and_resume_of_complete(tiny_library, tmp_path) -> None:
     out = tmp_path / "x.h5"
     out.write_bytes(b"precious")
@@ -73,18 +92,19 @@ def test_partial_of_other_spec_refused(tmp_path) -> None:
 
 def test_failing_cell_keeps_finished_cells_and_corrupt_checkpoint_recomputed(tiny_library, tmp_path) -> None:
     out = tmp_path / "fail.h5"
-    with pytest.raises(BuildError, match=r"cell \[1, 1\] .*failed: RuntimeError: boom .*--resume"):
+    with pytest.raises(BuildError, match=r"cell \[1, 1\] .*failed: RuntimeError: boom .*5 finished .*--resume"):
         build_library(TINY, out, cell_function=crashy.raise_on_cell, progress=False)
     assert not out.exists()
     ckpts = sorted(glob.glob(str(out) + ".partial/cell-*.npz"))
-    assert len(ckpts) == 4  # jobs=1 runs in C order: (0,0) (0,1) (0,2) (1,0) before (1,1)
+    assert len(ckpts) == TINY.n_cells - 1  # the other cells were still computed and kept
+    assert not os.path.exists(str(out) + ".partial/cell-1-1.npz")
     with open(ckpts[0], "r+b") as fh:  # corrupt one: flip bytes in the middle
         fh.seek(os.path.getsize(ckpts[0]) // 2)
         fh.write(b"\x00\xff\x00\xff")
     with open(ckpts[1], "r+b") as fh:  # truncate another
         fh.truncate(100)
     rep = build_library(TINY, out, resume=True, progress=False)
-    assert rep.corrupt == 2 and rep.reused == 2 and rep.computed == 4
+    assert rep.corrupt == 2 and rep.reused == TINY.n_cells - 3 and rep.computed == 3
     assert_same_datasets(tiny_library, str(out))
 
 
@@ -176,3 +196,17 @@ def test_api_type_errors(tmp_path) -> None:
         build_library({"height": [1.0]}, tmp_path / "a.h5")
     with pytest.raises(lodwlib.InvalidInputError, match="backend"):
         build_library(TINY, tmp_path / "a.h5", backend="threads")
+
+
+def test_second_build_on_same_output_is_refused(tiny_library, tmp_path) -> None:
+    """--force while a build runs must not delete its checkpoints: the lock beside the output refuses it."""
+    out = str(tmp_path / "race.h5")
+    proc = subprocess.Popen(_cli("build", "--preset", "tiny", "--out", out), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    while _count_checkpoints(out) < 1 and proc.poll() is None:
+        time.sleep(0.005)
+    with pytest.raises(BuildError, match="another process is writing"):
+        build_library(TINY, out, force=True, progress=False)
+    assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    assert_same_datasets(tiny_library, out)
+    assert not os.path.exists(out + ".lock") and not os.path.exists(out + ".partial")

@@ -12,6 +12,11 @@ import lodwlib
 from lodwlib import InvalidInputError, Library, LookupKind, NoLibraryEntryError, terminal_state, transform_waypoints
 from lodwlib.storage import read_library
 
+#: Property 2 and blending are exact up to float rounding of a few additions (m, m/s, m/s^2).
+EXACT = 1e-12
+#: The brute-force blend sums in another order.
+BLEND_TOL = 1e-10
+
 
 @pytest.fixture(scope="module")
 def lib(tiny_library) -> Library:
@@ -22,7 +27,7 @@ def test_grid_point_is_the_stored_chain(lib) -> None:
     for index in lib.spec.cells():
         h, phi, v = lib.spec.cell_surface(index)
         q = lib.query([0.0, 0.0, h], v, phi)
-        np.testing.assert_allclose(q.states, lib.data.lodw[index], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(q.states, lib.data.lodw[index], rtol=0, atol=EXACT)
         assert q.cells == ((index, 1.0),) and q.lookup == LookupKind.INTERPOLATED and not q.extrapolated
 
 
@@ -37,7 +42,7 @@ def test_query_applies_property_2(lib) -> None:
         q = lib.query(p, v, phi)
         want = transform_waypoints(lib.data.lodw[index], lib.data.target[index], terminal_state(p, v, phi),
                                    lib.segment_time)
-        np.testing.assert_allclose(q.states, want, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(q.states, want, rtol=0, atol=EXACT)
 
 
 def test_interior_blend_against_brute_force(lib) -> None:
@@ -62,22 +67,9 @@ def test_interior_blend_against_brute_force(lib) -> None:
                 new[6:9] = old[6:9]
                 want += wi * wj * transform_waypoints(lib.data.lodw[i + di, j + dj], old, new, lib.segment_time)
         want[0] = target
-        np.testing.assert_allclose(q.states, want, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(q.states, want, rtol=0, atol=BLEND_TOL)
         assert q.lookup == LookupKind.INTERPOLATED and len(q.cells) == 4
         assert sum(w for _, w in q.cells) == pytest.approx(1.0)
-
-
-def test_interpolated_chains_reachable(lib) -> None:
-    rng = np.random.default_rng(11)
-    g = lib.grid
-    ok = []
-    for _ in range(60):
-        h = rng.uniform(g["height"][0], g["height"][-1])
-        phi = rng.uniform(g["inclination"][0], g["inclination"][-1])
-        q = lib.query([0.0, 0.0, h], [0.0, 3.0, 0.0], phi)
-        ok.append(all(lodwlib.reachable(q.states[k], q.states[k - 1], q.segment_time, lib.spec.limits)
-                      for k in range(1, q.states.shape[0])))
-    assert np.mean(ok) >= 0.95, np.mean(ok)
 
 
 def test_extrapolation_is_clamped_and_flagged(lib) -> None:
@@ -85,7 +77,7 @@ def test_extrapolation_is_clamped_and_flagged(lib) -> None:
     phi = lib.grid["inclination"][1]
     q = lib.query([0.0, 0.0, top + 0.7], [0.0, 3.0, 0.0], phi)
     assert q.extrapolated and q.cells == (((1, 1), 1.0),)
-    np.testing.assert_allclose(q.states[:, 2], lib.data.lodw[1, 1, :, 2] + 0.7, atol=1e-12)
+    np.testing.assert_allclose(q.states[:, 2], lib.data.lodw[1, 1, :, 2] + 0.7, atol=EXACT)
     q = lib.query([0.0, 0.0, 1.2], [0.0, 3.0, 0.0], math.radians(89.0))
     assert q.extrapolated and {c[0][1] for c in q.cells} == {2}
     assert not lib.query([0.0, 0.0, 1.2], [0.0, 3.0, 0.0], phi).extrapolated
@@ -166,6 +158,6 @@ def test_surface_speed_axis(tmp_path) -> None:
     assert q.cells == (((0, 0, 1), 1.0),)
     want = transform_waypoints(lib.data.lodw[0, 0, 1], lib.data.target[0, 0, 1],
                                terminal_state([0.5, 0.0, 1.2], [0.0, 3.0, 0.0], phi), lib.segment_time)
-    np.testing.assert_allclose(q.states, want, atol=1e-12)
+    np.testing.assert_allclose(q.states, want, atol=EXACT)
     q = lib.query([0.0, 0.0, 1.2], [0.0, 4.0, 0.0], phi)
     assert q.extrapolated and q.cells == (((0, 0, 1), 1.0),)

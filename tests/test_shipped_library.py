@@ -9,7 +9,7 @@ import pytest
 
 import lodwlib
 from lodwlib import CellStatus, Library, LibrarySpec
-from lodwlib.build import edge_compatibility
+from lodwlib.blending import edge_compatibility
 
 HERE = os.path.dirname(__file__)
 #: Tolerances for recomputed cells: ruckig and libm may differ in the last bits across platforms, so
@@ -54,3 +54,28 @@ def test_stored_compatibility_matches_the_code(shipped) -> None:
     again = edge_compatibility(shipped.spec, d.lodw, d.target, d.status)
     for axis, comp in d.compatible.items():
         np.testing.assert_array_equal(again[axis], comp, err_msg=axis)
+
+
+def test_interpolated_chains_reachable(shipped, full) -> None:
+    """The issue's goal: >= 99% of interpolated chains reachable segment by segment (ruckig oracle).
+
+    Random off-grid (height, inclination) and horizontal position, horizontal surface velocity 1-3 m/s.
+    (A vertical surface velocity moves early waypoints down by ``k T v_z``, which can break the ground
+    clearance that the transformation rule knows nothing of: ``scripts/bench_library.py`` reports that case.)
+    """
+    rng = np.random.default_rng(11)
+    g = shipped.grid
+    n = 2000 if full else 300
+    ok = 0
+    for _ in range(n):
+        h = rng.uniform(g["height"][0], g["height"][-1])
+        phi = rng.uniform(g["inclination"][0], g["inclination"][-1])
+        p = np.array([rng.uniform(-1, 1), rng.uniform(-10, 10), h])
+        v = np.array([rng.normal(0, 0.1), rng.uniform(1.0, 3.0), 0.0])
+        try:
+            q = shipped.query(p, v, phi)
+        except lodwlib.NoLibraryEntryError:
+            continue
+        ok += all(lodwlib.reachable(q.states[k], q.states[k - 1], q.segment_time, shipped.spec.limits)
+                  for k in range(1, q.states.shape[0]))
+    assert ok / n >= 0.99, ok / n
