@@ -80,6 +80,9 @@ def default_library_path() -> Path:
 class Library:
     """A LODW library loaded into memory.  Create it with :meth:`open`.
 
+    (``Library(data)`` also works on a :class:`~lodwlib.storage.LibraryData`;
+    its arrays are made read-only, since the lookup tables are derived from them.)
+
     Attributes
     ----------
     spec : LibrarySpec
