@@ -20,6 +20,7 @@ from .errors import BuildError, InvalidInputError, LibraryError, LodwError
 from .library import Library, NoLibraryEntryError, default_library_path
 from .libspec import CellStatus, LibrarySpec
 from .reachability import reachable
+from .thrust import ThrustSchedule, solve_switching_times
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "NoFeasibleWaypointError",
     "NoLibraryEntryError",
     "ScanSpec",
+    "ThrustSchedule",
     "Uncertainty",
     "VehicleLimits",
     "__version__",
@@ -49,6 +51,7 @@ __all__ = [
     "load_config",
     "reachable",
     "save_config",
+    "solve_switching_times",
     "surface_frame",
     "terminal_state",
     "transform_waypoints",

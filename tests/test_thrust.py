@@ -1,0 +1,122 @@
+"""Thrust regulation solver: closed-form terminal state, global optimality, schedule helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import lsq_linear
+
+from lodwlib import InvalidInputError
+from lodwlib.thrust import ThrustSchedule, _free, _kernel_integrals, solve_switching_times, terminal_transformed_state
+
+#: Relative optimality tolerance of the issue, and the floor below which two costs are both zero (rounding).
+REL_TOL = 1e-6
+ZERO_COST = 1e-20
+#: Intervals of the discretised reference problem.
+REF_INTERVALS = 400
+
+
+def _problem(rng: np.random.Generator) -> dict:
+    m = rng.uniform(0.5, 2.0)
+    T = rng.uniform(0.05, 0.4)
+    x0 = rng.normal(0, 1, 4)
+    return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
+                omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
+                weights=rng.uniform(0.5, 2.0, 4))
+
+
+def _reference_cost(p: dict) -> float:
+    """The convex problem discretised on REF_INTERVALS intervals, by scipy's bounded least squares."""
+    e = np.linspace(0.0, p["horizon"], REF_INTERVALS + 1)
+    G = _kernel_integrals(e[:-1], e[1:], p["phi0"], p["omega"], p["horizon"], p["mass"]).T
+    sw = np.sqrt(p["weights"])
+    rhs = p["x_target"] - _free(p["x0"], p["horizon"])
+    res = lsq_linear(sw[:, None] * G, sw * rhs, bounds=(p["f_low"], p["f_high"]), tol=1e-14, lsmr_tol="auto",
+                     max_iter=5000)
+    r = G @ res.x - rhs
+    return float(r @ (p["weights"] * r))
+
+
+def _integrate(p: dict, times: np.ndarray) -> np.ndarray:
+    """Piecewise solve_ivp of the transformed dynamics under the bang-bang schedule."""
+    T, m = p["horizon"], p["mass"]
+    edges = np.concatenate([[0.0], times, [T]])
+    x = np.array(p["x0"], dtype=float)
+    for j in range(edges.size - 1):
+        f = p["f_high"] if j % 2 == 1 else p["f_low"]
+        if edges[j + 1] <= edges[j]:
+            continue
+
+        def rhs(t, X, f=f):
+            ph = p["phi0"] + p["omega"] * t
+            return [X[1], -f * np.sin(ph) / m, X[3], f * np.cos(ph) / m]
+
+        x = solve_ivp(rhs, (edges[j], edges[j + 1]), x, rtol=1e-10, atol=1e-13).y[:, -1]
+    return x
+
+
+def test_kernel_closed_form_against_quadrature() -> None:
+    rng = np.random.default_rng(1)
+    for omega in (0.0, 1e-9, 1e-4, 0.3, 7.0, -5.0):
+        a = rng.uniform(0, 0.3, 20)
+        b = a + rng.uniform(0, 0.2, 20)
+        T, m, phi0 = 0.6, 1.3, 0.4
+        got = _kernel_integrals(a, b, phi0, omega, T, m)
+        nodes, wts = np.polynomial.legendre.leggauss(30)
+        tau = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * nodes
+        w = 0.5 * (b - a)[:, None] * wts
+        ph = phi0 + omega * tau
+        want = np.stack([-(w * (T - tau) * np.sin(ph)).sum(1), -(w * np.sin(ph)).sum(1),
+                         (w * (T - tau) * np.cos(ph)).sum(1), (w * np.cos(ph)).sum(1)], 1) / m
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+def test_global_optimality_and_terminal(full) -> None:
+    """Cost <= the discretised convex optimum (+1e-6 relative); .terminal equals solve_ivp of the schedule."""
+    rng = np.random.default_rng(0)
+    n = 200 if full else 30
+    zero_cost = 0
+    for _ in range(n):
+        p = _problem(rng)
+        sch = solve_switching_times(**p)
+        ref = _reference_cost(p)
+        zero_cost += ref < ZERO_COST
+        assert sch.cost <= ref * (1 + REL_TOL) + ZERO_COST, (sch.cost, ref, sch.switch_times)
+        assert np.all(np.diff(sch.switch_times) >= 0) and sch.switch_times[0] >= 0
+        assert sch.switch_times[-1] <= p["horizon"] and sch.switch_times.size == 4
+        np.testing.assert_allclose(sch.terminal, _integrate(p, sch.switch_times), rtol=0, atol=1e-6)
+    assert zero_cost > 0  # the generator does produce exactly reachable targets (the non-unique case)
+
+
+def test_unconstrained_reachable_target_reaches_it() -> None:
+    """A target made by a known admissible bang-bang schedule is reached (zero cost)."""
+    p = dict(x0=np.array([0.1, -0.2, 0.3, 0.05]), phi0=0.5, omega=4.0, horizon=0.3, mass=1.0, f_low=-3.0,
+             f_high=5.0)
+    known = np.array([0.03, 0.11, 0.2, 0.26])
+    target = terminal_transformed_state(p["x0"], known, p["phi0"], p["omega"], p["horizon"], p["mass"], p["f_low"],
+                                        p["f_high"])
+    sch = solve_switching_times(x_target=target, **p)
+    assert sch.cost < 1e-20
+    np.testing.assert_allclose(sch.terminal, target, atol=1e-10)
+
+
+def test_schedule_value_and_average() -> None:
+    s = ThrustSchedule(switch_times=np.array([0.1, 0.3]), cost=0.0, terminal=np.zeros(4), f_low=-1.0, f_high=3.0,
+                       horizon=0.5)
+    assert s.f_o(0.05) == -1.0 and s.f_o(0.2) == 3.0 and s.f_o(0.4) == -1.0
+    assert s.average(0.0, 0.2) == pytest.approx((0.1 * -1 + 0.1 * 3) / 0.2)
+    assert s.average(0.25, 0.25) == 3.0
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [({"horizon": 0.0}, "horizon"), ({"f_low": 5.0}, "f_low"), ({"weights": (1, 0, 1, 1)}, "weights"),
+     ({"x0": [0, 0, np.nan, 0]}, "x0"), ({"n_switches": 0}, "n_switches"), ({"mass": -1.0}, "mass")],
+)
+def test_bad_inputs(change, match) -> None:
+    p = dict(x0=np.zeros(4), x_target=np.zeros(4), phi0=0.2, omega=2.0, horizon=0.3, mass=1.0, f_low=-1.0,
+             f_high=1.0)
+    p.update(change)
+    with pytest.raises(InvalidInputError, match=match):
+        solve_switching_times(**p)
