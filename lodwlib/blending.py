@@ -90,7 +90,7 @@ def edge_compatibility(spec: LibrarySpec, lodw: np.ndarray, target: np.ndarray,
 
     An edge (two neighbouring cells along one axis) is compatible when both
     cells are valid and, at each of :data:`BLEND_CHECK_WEIGHTS`, the chain
-    :func:`~lodwlib.library.blend_chains` makes for the intermediate surface
+    :func:`blend_chains` makes for the intermediate surface
     is reachable segment by segment (ruckig oracle, ground included).
 
     Parameters
@@ -109,6 +109,16 @@ def edge_compatibility(spec: LibrarySpec, lodw: np.ndarray, target: np.ndarray,
     T = spec.scan.segment_time
     coords = [getattr(spec, a) for a in spec.axes]
     valid = status == CellStatus.VALID
+
+    def reachable_blend(lo: tuple[int, ...], hi: tuple[int, ...], ax: int, w: float) -> bool:
+        point = [c[i] for c, i in zip(coords, lo, strict=True)]
+        point[ax] = (1.0 - w) * coords[ax][lo[ax]] + w * coords[ax][hi[ax]]
+        speed = point[2] if len(point) > 2 else None
+        new_target = terminal_state([0.0, 0.0, point[0]], spec.canonical_velocity(speed), point[1], spec.scan)
+        chain = blend_chains(np.stack([lodw[lo], lodw[hi]]), np.stack([target[lo], target[hi]]),
+                             np.array([1.0 - w, w]), new_target, T)
+        return all(_ruckig.state_reachable(chain[k], chain[k - 1], T, spec.limits) for k in range(1, chain.shape[0]))
+
     out = {}
     for ax, name in enumerate(spec.axes):
         shape = list(spec.shape)
@@ -116,20 +126,8 @@ def edge_compatibility(spec: LibrarySpec, lodw: np.ndarray, target: np.ndarray,
         comp = np.zeros(shape, dtype=np.uint8)
         for lo in np.ndindex(*shape):
             hi = lo[:ax] + (lo[ax] + 1,) + lo[ax + 1:]
-            if not (valid[lo] and valid[hi]):
-                continue
-            ok = True
-            for w in BLEND_CHECK_WEIGHTS:
-                point = [c[i] for c, i in zip(coords, lo, strict=True)]
-                point[ax] = (1.0 - w) * coords[ax][lo[ax]] + w * coords[ax][hi[ax]]
-                speed = point[2] if len(point) > 2 else None
-                new_target = terminal_state([0.0, 0.0, point[0]], spec.canonical_velocity(speed), point[1], spec.scan)
-                chain = blend_chains(np.stack([lodw[lo], lodw[hi]]), np.stack([target[lo], target[hi]]),
-                                     np.array([1.0 - w, w]), new_target, T)
-                if not all(_ruckig.state_reachable(chain[k], chain[k - 1], T, spec.limits)
-                           for k in range(1, chain.shape[0])):
-                    ok = False
-                    break
-            comp[lo] = ok
+            comp[lo] = bool(valid[lo] and valid[hi]) and all(
+                reachable_blend(lo, hi, ax, w) for w in BLEND_CHECK_WEIGHTS
+            )
         out[name] = comp
     return out

@@ -168,6 +168,7 @@ def _coarse(c: np.ndarray, gam: np.ndarray, phi0: float, omega: float, T: float,
     lam = gam * (c + G @ np.full(h.size, mid))
     eps = float(np.max(np.abs(lam @ G) / h)) / half + 1e-300
     eps_end = eps * _COARSE_EPS
+
     def dual(lv: np.ndarray, e: float) -> tuple[float, np.ndarray]:
         uv = np.clip(mid - (lv @ G) / (h * e), fl, fu)
         return float(-0.5 * lv @ (inv * lv) + lv @ (c + G @ uv) + 0.5 * e * h @ (uv - mid) ** 2), uv
@@ -193,8 +194,7 @@ def _coarse(c: np.ndarray, gam: np.ndarray, phi0: float, omega: float, T: float,
         if eps <= eps_end:
             break
         eps = max(eps / _EPS_FACTOR, eps_end)
-    u = np.clip(mid - (lam @ G) / (h * eps), fl, fu)
-    r = c + G @ u
+    r = c + G @ u  # u is the control of the final lam and eps
     return edges, u, float(r @ (gam * r))
 
 
