@@ -130,3 +130,40 @@ def plan(
     if result != ruckig.Result.Working:
         return None
     return traj
+
+
+def axis_phases(traj: ruckig.Trajectory, t0: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Constant-jerk phases of each axis of a ruckig trajectory that starts at absolute time ``t0``.
+
+    Returns, per axis, ``(knots (P+1,), starts (P, 3), jerks (P,))``: phase
+    boundaries (s, absolute; the last is the end), the ``[p, v, a]`` at the start
+    of each phase, and its jerk.  A braking pre-trajectory (ruckig's
+    ``brake`` profile, when the start is outside the limits) comes first.
+    Zero-length phases are dropped.
+    """
+    out = []
+    for prof in traj.profiles[0]:
+        brake = prof.brake
+        ts, js, ps, vs, acs = [], [], [], [], []
+        if brake.duration > 0.0:
+            ts += brake.t
+            js += brake.j
+            ps += brake.p
+            vs += brake.v
+            acs += brake.a
+        ts += prof.t
+        js += prof.j
+        ps += prof.p[:7]
+        vs += prof.v[:7]
+        acs += prof.a[:7]
+        dur = np.array(ts)
+        keep = dur > 0.0
+        knots = t0 + np.concatenate([[0.0], np.cumsum(dur[keep])])
+        starts = np.column_stack([ps, vs, acs])[keep]
+        if not keep.any():  # a zero-duration trajectory: one empty phase at the start state
+            knots = np.array([t0, t0])
+            starts = np.array([[prof.p[0], prof.v[0], prof.a[0]]])
+            out.append((knots, starts, np.zeros(1)))
+            continue
+        out.append((knots, starts, np.array(js)[keep]))
+    return out

@@ -1,0 +1,189 @@
+"""Piecewise constant-jerk trajectories in absolute time (what the planner returns).
+
+A :class:`Trajectory` holds, per axis, the phases of one or more ruckig
+segments: phase boundaries, the ``[p, v, a]`` at each phase start and the
+constant jerk of the phase.  It samples position, velocity, acceleration and
+jerk at any absolute time (vectorised), and it can be shifted by a free-motion
+correction ``exp(-A (t_ref - t)) d`` (Property 2 applied to every point, as
+the complementary planner does).  Outside ``[start_time, end_time]`` it
+continues with zero jerk (constant acceleration): before the start backwards
+from the start state, after the end forwards from the end state (the planned
+thrust is held after the end, as in Section IV).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .constants import GRAVITY
+
+__all__ = ["Trajectory"]
+
+#: Interior sample points per constant-jerk piece at which the body rate is checked
+#: (the thrust norm is checked exactly, at the piece ends).
+BODY_RATE_SAMPLES: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+#: Thrust accelerations below this (m/s^2) count as free fall: the body rate is not defined there.
+FREE_FALL_ACCEL: float = 1e-6
+
+_Axis = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _eval(knots: np.ndarray, starts: np.ndarray, jerks: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``[p, v, a, j]`` of one axis at times ``t`` (any shape) -> shape ``t.shape + (4,)``."""
+    n = jerks.size
+    i = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, n - 1)
+    after = t >= knots[-1]
+    before = t < knots[0]
+    # after the end: continue from the end state with zero jerk
+    tau = t - knots[i]
+    s = starts[i]
+    j = np.where(before | after, 0.0, jerks[i])
+    if np.any(after):
+        end = _end_state(knots, starts, jerks)
+        s = np.where(after[..., None], end, s)
+        tau = np.where(after, t - knots[-1], tau)
+    p = s[..., 0] + tau * (s[..., 1] + tau * (0.5 * s[..., 2] + tau * j / 6.0))
+    v = s[..., 1] + tau * (s[..., 2] + 0.5 * tau * j)
+    a = s[..., 2] + tau * j
+    return np.stack([p, v, a, j], axis=-1)
+
+
+def _end_state(knots: np.ndarray, starts: np.ndarray, jerks: np.ndarray) -> np.ndarray:
+    tau = knots[-1] - knots[-2]
+    p0, v0, a0 = starts[-1]
+    j = jerks[-1]
+    return np.array([
+        p0 + tau * (v0 + tau * (0.5 * a0 + tau * j / 6.0)),
+        v0 + tau * (a0 + 0.5 * tau * j),
+        a0 + tau * j,
+    ])
+
+
+class Trajectory:
+    """A jerk-limited trajectory of one or more segments, in absolute time.
+
+    Create it with :meth:`from_phases` (the planner does); you normally only
+    sample it.
+
+    Attributes
+    ----------
+    start_time, end_time : s
+        Absolute start and end.
+    segment_times : (S+1,) s
+        Absolute boundaries of the planned segments (first segment, then the
+        waypoint links).
+    """
+
+    __slots__ = ("_axes", "segment_times", "start_time", "end_time")
+
+    def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float]) -> None:
+        self._axes = tuple(axes)
+        self.segment_times = np.asarray(segment_times, dtype=np.float64)
+        self.segment_times.flags.writeable = False
+        self.start_time = float(self.segment_times[0])
+        self.end_time = float(self.segment_times[-1])
+
+    @classmethod
+    def from_phases(cls, segments: Sequence[list[_Axis]]) -> Trajectory:
+        """Concatenate segments given as per-axis phases (see ``_ruckig.axis_phases``)."""
+        axes = []
+        for ax in range(3):
+            knots = [segments[0][ax][0][:1]] + [seg[ax][0][1:] for seg in segments]
+            axes.append((np.concatenate(knots), np.concatenate([seg[ax][1] for seg in segments]),
+                         np.concatenate([seg[ax][2] for seg in segments])))
+        bounds = [segments[0][0][0][0]] + [seg[0][0][-1] for seg in segments]
+        return cls(axes, bounds)
+
+    @property
+    def duration(self) -> float:
+        """``end_time - start_time`` (s)."""
+        return self.end_time - self.start_time
+
+    def __repr__(self) -> str:
+        return (f"Trajectory(start_time={self.start_time:.4f}, end_time={self.end_time:.4f}, "
+                f"segments={self.segment_times.size - 1})")
+
+    def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, acceleration and jerk at absolute time(s) ``t``.
+
+        Parameters
+        ----------
+        t : float or (n,) array, s
+
+        Returns
+        -------
+        p, v, a, j : (3,) each for a scalar ``t``, ``(n, 3)`` for an array
+            m, m/s, m/s^2, m/s^3.  Outside ``[start_time, end_time]``: zero-jerk
+            continuation (see the module docstring).
+        """
+        tt = np.asarray(t, dtype=np.float64)
+        out = np.stack([_eval(*axis, tt) for axis in self._axes], axis=-2)  # (..., 3, 4)
+        return out[..., 0], out[..., 1], out[..., 2], out[..., 3]
+
+    def state_at(self, t: float) -> np.ndarray:
+        """The state ``[p, v, a]`` at absolute time ``t``, shape ``(9,)``."""
+        p, v, a, _ = self.sample(float(t))
+        return np.concatenate([p, v, a])
+
+    @property
+    def end_state(self) -> np.ndarray:
+        """The state at ``end_time``, shape ``(9,)``."""
+        ends = np.array([_end_state(*axis) for axis in self._axes])  # (3, 3): axis x [p, v, a]
+        return ends.T.reshape(9)
+
+    def shifted(self, d: np.ndarray, t_ref: float) -> Trajectory:
+        """This trajectory plus the free motion ``exp(-A (t_ref - t)) d`` (same jerk).
+
+        ``d`` is ``(9,)``; at ``t = t_ref`` the state moves by exactly ``d``.  This is
+        Property 2 applied to every point (the complementary planner's line 16).
+        """
+        axes = []
+        for ax, (knots, starts, jerks) in enumerate(self._axes):
+            dp, dv, da = d[ax], d[3 + ax], d[6 + ax]
+            s = t_ref - knots[:-1]
+            corr = np.column_stack([dp - s * dv + 0.5 * s * s * da, dv - s * da, np.full(s.size, da)])
+            axes.append((knots, starts + corr, jerks))
+        return Trajectory(axes, self.segment_times)
+
+    def trimmed(self, t0: float) -> Trajectory:
+        """The part after absolute time ``t0`` (``start_time <= t0 < end_time``)."""
+        axes = []
+        for knots, starts, jerks in self._axes:
+            i = min(max(int(np.searchsorted(knots, t0, side="right")) - 1, 0), jerks.size - 1)
+            first = _eval(knots, starts, jerks, np.array([t0]))[0, :3]
+            axes.append((np.concatenate([[t0], knots[i + 1:]]), np.vstack([first, starts[i + 1:]]), jerks[i:]))
+        bounds = self.segment_times[self.segment_times > t0]
+        return Trajectory(axes, np.concatenate([[t0], bounds]))
+
+    def thrust_and_body_rate(self) -> tuple[float, float]:
+        """Largest thrust-to-weight ratio and body rate (rad/s) along the trajectory.
+
+        The thrust acceleration ``c = a + g e3`` is piecewise linear, so
+        ``|c|`` peaks at the ends of the constant-jerk pieces, where it is
+        evaluated exactly.  The body rate of the thrust direction,
+        ``|c x j| / |c|^2``, is sampled at :data:`BODY_RATE_SAMPLES` of every
+        piece; it is infinite where ``|c|`` is below :data:`FREE_FALL_ACCEL`
+        with nonzero jerk.
+        """
+        knots = np.unique(np.concatenate([axis[0] for axis in self._axes]))
+        lo, hi = knots[:-1], knots[1:]
+        frac = np.asarray(BODY_RATE_SAMPLES)
+        # sample inside each piece (the jerk of the piece holds at both of its ends)
+        t = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
+        inside = np.minimum(t, np.nextafter(hi, -np.inf)[:, None])
+        _, _, a, j = self.sample(inside.reshape(-1))
+        c = a.copy()
+        c[:, 2] += GRAVITY
+        norm = np.sqrt(np.einsum("ij,ij->i", c, c))
+        cr = np.cross(c, j)
+        cross = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rate = np.where(norm > FREE_FALL_ACCEL, cross / (norm * norm),
+                            np.where(cross > 0.0, math.inf, 0.0))
+        c_end = self.sample(self.end_time)[2] + np.array([0.0, 0.0, GRAVITY])
+        ttw = max(float(norm.max()), float(np.sqrt(c_end @ c_end))) / GRAVITY
+        return ttw, float(rate.max())
