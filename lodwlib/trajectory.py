@@ -22,10 +22,6 @@ from .constants import GRAVITY
 
 __all__ = ["Trajectory"]
 
-#: Interior sample points per constant-jerk piece at which the body rate is checked
-#: (the thrust norm is checked exactly, at the piece ends).
-BODY_RATE_SAMPLES: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-
 #: Thrust accelerations below this (m/s^2) count as free fall: the body rate is not defined there.
 FREE_FALL_ACCEL: float = 1e-6
 
@@ -160,30 +156,36 @@ class Trajectory:
         return Trajectory(axes, np.concatenate([[t0], bounds]))
 
     def thrust_and_body_rate(self) -> tuple[float, float]:
-        """Largest thrust-to-weight ratio and body rate (rad/s) along the trajectory.
+        """Largest thrust-to-weight ratio and body rate (rad/s) along the trajectory, exactly.
 
-        The thrust acceleration ``c = a + g e3`` is piecewise linear, so
-        ``|c|`` peaks at the ends of the constant-jerk pieces, where it is
-        evaluated exactly.  The body rate of the thrust direction,
-        ``|c x j| / |c|^2``, is sampled at :data:`BODY_RATE_SAMPLES` of every
-        piece; it is infinite where ``|c|`` is below :data:`FREE_FALL_ACCEL`
-        with nonzero jerk.
+        On each constant-jerk piece the thrust acceleration ``c = a + g e3 =
+        c0 + j tau`` is linear, so ``|c|`` peaks at a piece end, and the body
+        rate of the thrust direction, ``|c x j| / |c|^2 = |c0 x j| / |c0 + j tau|^2``
+        (the numerator is constant), peaks where ``|c|`` is smallest:
+        ``tau* = -(c0 . j) / |j|^2`` clipped to the piece.  It is infinite
+        where ``|c|`` falls below :data:`FREE_FALL_ACCEL` with nonzero jerk (the
+        thrust direction is undefined there).
         """
         knots = np.unique(np.concatenate([axis[0] for axis in self._axes]))
-        lo, hi = knots[:-1], knots[1:]
-        frac = np.asarray(BODY_RATE_SAMPLES)
-        # sample inside each piece (the jerk of the piece holds at both of its ends)
-        t = lo[:, None] + (hi - lo)[:, None] * frac[None, :]
-        inside = np.minimum(t, np.nextafter(hi, -np.inf)[:, None])
-        _, _, a, j = self.sample(inside.reshape(-1))
-        c = a.copy()
-        c[:, 2] += GRAVITY
-        norm = np.sqrt(np.einsum("ij,ij->i", c, c))
-        cr = np.cross(c, j)
-        cross = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+        lo = knots[:-1]
+        width = np.diff(knots)
+        mid = lo + 0.5 * width
+        c0, jerk = np.empty((3, lo.size)), np.empty((3, lo.size))
+        for ax, (kn, starts, jerks) in enumerate(self._axes):
+            # each union piece lies inside one phase of every axis: find it from the piece's midpoint
+            i = np.minimum(np.searchsorted(kn, mid, side="right") - 1, jerks.size - 1)
+            jerk[ax] = jerks[i]
+            c0[ax] = starts[i, 2] + (lo - kn[i]) * jerk[ax]
+        c0[2] += GRAVITY
+        c1 = c0 + jerk * width
+        j2 = np.einsum("ij,ij->j", jerk, jerk)
         with np.errstate(divide="ignore", invalid="ignore"):
-            rate = np.where(norm > FREE_FALL_ACCEL, cross / (norm * norm),
-                            np.where(cross > 0.0, math.inf, 0.0))
-        c_end = self.sample(self.end_time)[2] + np.array([0.0, 0.0, GRAVITY])
-        ttw = max(float(norm.max()), float(np.sqrt(c_end @ c_end))) / GRAVITY
-        return ttw, float(rate.max())
+            tau = np.clip(np.where(j2 > 0.0, -np.einsum("ij,ij->j", c0, jerk) / j2, 0.0), 0.0, width)
+        cmin = c0 + jerk * tau
+        n2min = np.einsum("ij,ij->j", cmin, cmin)
+        cross = np.cross(c0, jerk, axis=0)
+        r2 = np.einsum("ij,ij->j", cross, cross)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rate2 = np.where(n2min > FREE_FALL_ACCEL**2, r2 / (n2min * n2min), np.where(j2 > 0.0, math.inf, 0.0))
+        n2max = max(float(np.einsum("ij,ij->j", c0, c0).max()), float(np.einsum("ij,ij->j", c1, c1).max()))
+        return math.sqrt(n2max) / GRAVITY, math.sqrt(float(rate2.max()))

@@ -1,0 +1,740 @@
+"""Algorithm 2: real-time planning and replanning through the LODWs, and the TE baseline.
+
+Each call of :meth:`Planner.step` (30 Hz onboard) does:
+
+1. **FindTime** - the minimal feasible rendezvous time ``T_f`` with the moving
+   surface.  The terminal state depends on ``T_f`` through the prediction
+   (constant velocity), so every candidate ``T_f`` gets its own terminal state
+   ``x_T*`` (eq. 1, GetTerminalPoint) and its own shifted chain (Property 2).
+   A candidate is feasible when the first segment, from the current state to
+   the forward-nearest waypoint ``k`` (GetForwardNearestLODW, the dot-product
+   test), is reachable in exactly ``T_f - k T`` (ruckig, ``minimum_duration``),
+   stays above the ground, and passes the thrust-to-weight and body-rate
+   post-check; when it fails, ``k - 1`` is tried.  The rest of the chain is
+   reachable by construction; the shift preserves its jerk and acceleration,
+   so its post-check is done once per library lookup, and its velocity limits
+   and ground clearance are re-checked cheaply per candidate.  The search is
+   warm-started from the last solved ``T_f`` (minus the elapsed time): if
+   that is feasible, it walks down with doubling steps from
+   :attr:`PlannerSettings.scan_step` until a candidate fails; if not, it
+   scans up with that step, at most :attr:`PlannerSettings.max_delay` past
+   the last rendezvous.  Cold (no last plan), it scans up from
+   :attr:`PlannerSettings.min_time`.  The bracket found is refined by
+   bisection to :attr:`PlannerSettings.time_tol`; all of it within
+   :attr:`PlannerSettings.time_budget`.  Feasibility is not monotone in
+   ``T_f`` (ruckig's blocked intervals), so this finds the first feasible
+   time of the scan, to the tolerance: the paper's "minimal feasible time"
+   in the sense of its multimodal search.
+2. **PiecewisePlan** - every segment with ruckig (the first with
+   ``T_f - k T``, the waypoint links with ``T``), concatenated into a
+   :class:`~lodwlib.trajectory.Trajectory` and post-checked as a whole.
+3. When FindTime fails: the **approximate complementary planner** (eqs.
+   virtual start point, two-end errors, virtual terminal point, sigmoid
+   weights) transforms the last solved trajectory towards the updated target;
+   the TE baseline (and OW with ``complementary=False``) keeps the last solved
+   trajectory instead.
+4. When the remaining time of the committed plan is below ``T_eps`` the
+   **attitude stage** begins: the plan is frozen and handed over to thrust
+   regulation (Section IV).
+
+``method="te"`` is the two-end baseline: the same FindTime and segment
+planning with no waypoints (current state straight to the predicted terminal
+state).  Time is absolute everywhere.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time as _time
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from . import _ruckig
+from ._validation import as_finite_float, as_positive_float
+from .config import VehicleLimits, _Settings, resolve
+from .constants import DURATION_TOL
+from .dynamics import terminal_state_unchecked, transition_matrix
+from .errors import InvalidInputError, LodwError
+from .library import Library
+from .trajectory import Trajectory
+
+__all__ = ["PlanResult", "PlanStatus", "Planner", "PlannerSettings", "SurfacePrediction", "complementary_shift"]
+
+#: Shortest first segment (s): ``k`` is capped so that ``T_f - k T`` is at least this.
+MIN_FIRST_SEGMENT: float = 1e-3
+#: Library lookups are cached per (inclination, height rounded to this many metres[, speed]).
+CACHE_HEIGHT_QUANTUM: float = 0.01
+#: Speed-axis quantum (m/s) of the lookup cache key (libraries with a surface-speed axis).
+CACHE_SPEED_QUANTUM: float = 0.01
+#: Library lookups kept in the cache.
+CACHE_SIZE: int = 64
+#: Samples per waypoint link used to bound its velocity after a shift (exact at the phase ends).
+_LINK_VELOCITY_SAMPLES: int = 64
+
+
+class PlanStatus(enum.StrEnum):
+    """What :meth:`Planner.step` did."""
+
+    #: FindTime succeeded; a new trajectory through the LODWs (or, for TE, straight to the target).
+    PLANNED = "planned"
+    #: FindTime failed; the complementary planner transformed the last solved trajectory.
+    COMPLEMENTARY = "complementary"
+    #: FindTime failed (or the input was unusable); the last solved trajectory is kept unchanged
+    #: (the TE baseline's behaviour, and OW's with ``complementary=False``).
+    KEPT = "kept"
+    #: ``T_f < T_eps``: the plan is frozen and thrust regulation takes over.
+    ATTITUDE_STAGE = "attitude_stage"
+    #: No usable plan yet (``trajectory`` is ``None``); ``reason`` says why.
+    HOLD = "hold"
+
+
+@dataclass(frozen=True)
+class PlannerSettings(_Settings):
+    """Parameters of Algorithm 2.
+
+    Parameters
+    ----------
+    T_eps : s
+        ``T_eps``: below this remaining time the attitude stage begins (Section IV).
+    k_T : 1/s
+        Gain of the sigmoid weight ``lambda_1 = 1 - 1 / (1 + exp(-k_T (T_f - T_o)))``
+        of the complementary planner (eq. lamdasigmoid).
+    T_o : s
+        Centre of that sigmoid: at ``T_f = T_o`` the virtual terminal point weighs the
+        terminal and start errors equally; far from the target (``T_f >> T_o``)
+        the start error dominates (the prediction is poor), near it the terminal error.
+    min_time, max_time : s
+        FindTime's bracket for ``T_f``.
+    scan_step : s
+        Step of FindTime's scan.
+    time_tol : s
+        FindTime refines the minimal feasible ``T_f`` by bisection to this.
+    max_delay : s
+        Warm-started FindTime only accepts a rendezvous at most this much later
+        (in absolute time) than the last solved one; a later one would be a
+        different manoeuvre, so FindTime fails instead (the complementary
+        planner or the last trajectory takes over).  Ruckig trajectories end in
+        a max-jerk phase whose remainder is time-optimal, so re-solving the
+        tail exactly becomes infeasible near the end even with perfect tracking
+        (the exact-duration reachable set collapses to a point); without this
+        bound FindTime would jump to a far later family of solutions there.
+    time_budget : s or None
+        Wall-clock budget of one FindTime; when it runs out, the smallest feasible
+        ``T_f`` found so far is taken (or FindTime fails).  ``None``: no budget
+        (deterministic; simulations use it).
+    """
+
+    T_eps: float = 0.25
+    k_T: float = 4.0
+    T_o: float = 1.0
+    min_time: float = 0.05
+    max_time: float = 8.0
+    scan_step: float = 0.1
+    time_tol: float = 0.01
+    max_delay: float = 0.5
+    time_budget: float | None = 0.02
+
+    _table: ClassVar[str] = "planner"
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "T_eps", as_finite_float(self.T_eps, "T_eps", 0.0, 10.0))
+        s(self, "k_T", as_positive_float(self.k_T, "k_T", 1e3))
+        s(self, "T_o", as_finite_float(self.T_o, "T_o", 0.0, 100.0))
+        s(self, "min_time", as_positive_float(self.min_time, "min_time", 100.0))
+        s(self, "max_time", as_positive_float(self.max_time, "max_time", 100.0))
+        if self.max_time <= self.min_time:
+            raise InvalidInputError(f"max_time must be > min_time, got {self.max_time:g} <= {self.min_time:g}")
+        s(self, "scan_step", as_positive_float(self.scan_step, "scan_step", 10.0))
+        s(self, "time_tol", as_positive_float(self.time_tol, "time_tol", 10.0))
+        s(self, "max_delay", as_positive_float(self.max_delay, "max_delay", 100.0))
+        if self.time_budget is not None:
+            s(self, "time_budget", as_positive_float(self.time_budget, "time_budget", 10.0))
+
+    def sigmoid_weight(self, T_f: float) -> float:
+        """``lambda_1`` of eq. (lamdasigmoid) for a remaining time ``T_f`` (s)."""
+        x = -self.k_T * (T_f - self.T_o)
+        return 1.0 - 1.0 / (1.0 + math.exp(min(x, 700.0)))
+
+
+@dataclass(frozen=True)
+class SurfacePrediction:
+    """A detected surface and its constant-velocity prediction.
+
+    Parameters
+    ----------
+    time : s
+        Absolute time of the detection.
+    position : (3,) m
+        Contact point ``p_s`` at ``time``.
+    velocity : (3,) m/s
+        Surface velocity (constant, as in the paper).
+    inclination : rad
+        ``phi_s`` in ``[0, pi/2]``.
+    position_std, velocity_std : (3,), optional
+        Standard deviations of the detection (informational: the planner uses
+        the mean; a simulation may use them).
+
+    Values are stored as given (as float arrays); :meth:`Planner.step` checks
+    them and answers ``HOLD`` for NaN/inf rather than raising in the loop.
+    """
+
+    time: float
+    position: np.ndarray
+    velocity: np.ndarray
+    inclination: float
+    position_std: np.ndarray | None = None
+    velocity_std: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        for name in ("position", "velocity", "position_std", "velocity_std"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            try:
+                arr = np.array(value, dtype=np.float64).reshape(3)
+            except (TypeError, ValueError) as exc:
+                raise InvalidInputError(f"{name} must be 3 real numbers, got {value!r}") from exc
+            arr.flags.writeable = False
+            s(self, name, arr)
+        for name in ("time", "inclination"):
+            try:
+                s(self, name, float(getattr(self, name)))
+            except (TypeError, ValueError) as exc:
+                raise InvalidInputError(f"{name} must be a real number, got {getattr(self, name)!r}") from exc
+
+    def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted contact point and velocity at absolute time ``t`` (s): ``(3,)``, ``(3,)``."""
+        return self.position + self.velocity * (t - self.time), self.velocity
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What :meth:`Planner.step` returns.
+
+    Attributes
+    ----------
+    status : PlanStatus
+    reason : str
+        Why (empty for a plain ``PLANNED``); also notes a start outside the limits.
+    trajectory : Trajectory or None
+        Absolute time; ``None`` only for ``HOLD``.
+    time : s
+        The ``t`` of the step.
+    T_f : s
+        Remaining time to the rendezvous, ``end_time - time`` (``nan`` for ``HOLD``).
+    k : int
+        Index of the forward-nearest LODW the first segment goes to (0: straight to the
+        target; always 0 for TE); of the last solved plan when FindTime failed; -1 for ``HOLD``.
+    waypoints : (k+1, 9)
+        The shifted waypoints used, ``waypoints[0]`` the terminal state ``x_T*``,
+        ``waypoints[i]`` the one ``i`` segments before it (empty for ``HOLD``).
+    target : (9,) or None
+        The terminal state the trajectory ends in (for ``COMPLEMENTARY``: the virtual
+        terminal point).
+    ruckig_calls : int
+        Ruckig calculations made in this step.
+    state_outside_limits : bool
+        The current state was outside the box limits (or bound to leave them: a
+        velocity that overshoots its bound while the acceleration is brought to
+        zero at full jerk), or below the ground clearance; it was still planned
+        from (ruckig brings it back).
+    """
+
+    status: PlanStatus
+    reason: str
+    trajectory: Trajectory | None
+    time: float
+    T_f: float
+    k: int
+    waypoints: np.ndarray
+    target: np.ndarray | None
+    ruckig_calls: int
+    state_outside_limits: bool = False
+
+    @property
+    def end_time(self) -> float:
+        """Absolute end of the trajectory (s; ``nan`` for ``HOLD``)."""
+        return self.trajectory.end_time if self.trajectory is not None else math.nan
+
+
+@dataclass(frozen=True)
+class _Chain:
+    """A library chain with what FindTime needs per link (cached per lookup)."""
+
+    states: np.ndarray  # (N+1, 9)
+    link_ok: np.ndarray  # (N,) bool: link i (states[i+1] -> states[i]) reachable in T and post-checked
+    vel_lo_upto: np.ndarray  # (N, 3): row i the velocity minima over links 0..i
+    vel_hi_upto: np.ndarray  # (N, 3): the maxima
+    z_lo: tuple  # (N,) lowest z of each link
+    cover: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    T_f: float
+    k: int
+    waypoints: np.ndarray  # (k+1, 9)
+    first: list  # axis phases of the first segment (relative start 0)
+
+
+@dataclass
+class _Solved:
+    trajectory: Trajectory
+    k: int
+    waypoints: np.ndarray
+    target: np.ndarray
+
+
+def _shift_chain(states: np.ndarray, d: np.ndarray, T: float) -> np.ndarray:
+    """Property 2 on every row: ``states[i] + exp(-A i T) d`` (see :func:`~lodwlib.dynamics.transform_waypoints`)."""
+    s = np.arange(states.shape[0], dtype=np.float64)[:, None] * T
+    out = states.copy()
+    out[:, 0:3] += d[0:3] - s * d[3:6] + 0.5 * s * s * d[6:9]
+    out[:, 3:6] += d[3:6] - s * d[6:9]
+    out[:, 6:9] += d[6:9]
+    return out
+
+
+def _forward_nearest(positions: np.ndarray, p_q: np.ndarray) -> int:
+    """GetForwardNearestLODW: the first ``i`` with ``(p_wi - p_q) . (p_w(i-1) - p_wi) < 0`` gives ``k = i-1``.
+
+    ``positions`` is ``(N+1, 3)`` (row 0 the target); without a sign change ``k = N``.
+    """
+    w = positions[1:]
+    dots = np.einsum("ij,ij->i", w - p_q, positions[:-1] - w)
+    neg = np.nonzero(dots < 0.0)[0]
+    return int(neg[0]) if neg.size else positions.shape[0] - 1
+
+
+class Planner:
+    """The real-time planner (Algorithm 2) with OW waypoints, or the TE baseline.
+
+    Parameters
+    ----------
+    library : Library, optional
+        LODW library (default: the shipped one, :meth:`Library.open`).  Its spec
+        supplies ``T``, ``N`` and the terminal-state parameters ``l, v_n, v_tau``
+        for both methods.
+    limits : VehicleLimits, optional
+        Default: the library's own limits.
+    method : {"ow", "te"}
+        ``"ow"``: through the library's LODWs; ``"te"``: two-end baseline (no waypoints).
+    complementary : bool, optional
+        Use the complementary planner when FindTime fails.  Default: on for
+        ``"ow"``, off for ``"te"`` (which keeps the last solved trajectory).
+    settings : PlannerSettings, optional
+
+    Notes
+    -----
+    The planner keeps the last solved trajectory between steps (:meth:`reset`
+    forgets it).  :meth:`step` never raises.  The paper writes the first
+    segment's time as ``T_f - (k-1) T``; with ``waypoints[0]`` the target,
+    ``T_f - k T`` is the consistent form and is used here.
+    """
+
+    def __init__(
+        self,
+        library: Library | None = None,
+        limits: VehicleLimits | None = None,
+        method: str = "ow",
+        complementary: bool | None = None,
+        settings: PlannerSettings | None = None,
+    ) -> None:
+        if method not in ("ow", "te"):
+            raise InvalidInputError(f"method must be 'ow' or 'te', got {method!r}")
+        if library is None:
+            library = Library.open()
+        elif not isinstance(library, Library):
+            raise InvalidInputError(f"library must be a Library, got {type(library).__name__}")
+        if complementary is not None and not isinstance(complementary, bool):
+            raise InvalidInputError(f"complementary must be True, False or None, got {complementary!r}")
+        self.library = library
+        self.method = method
+        self.limits: VehicleLimits = library.spec.limits if limits is None else resolve(limits, VehicleLimits,
+                                                                                             "limits")
+        self.settings: PlannerSettings = resolve(settings, PlannerSettings, "settings")
+        self.complementary: bool = (method == "ow") if complementary is None else complementary
+        self.scan = library.spec.scan
+        self.segment_time: float = self.scan.segment_time
+        self._vmax = np.asarray(self.limits.max_velocity)
+        self._amax = np.asarray(self.limits.max_acceleration)
+        self._amin = np.asarray(self.limits.min_acceleration)
+        self._jmax = np.asarray(self.limits.max_jerk)
+        self._cache: OrderedDict[tuple, _Chain | LodwError] = OrderedDict()
+        self._last: _Solved | None = None
+        self._calls = 0
+
+    def __repr__(self) -> str:
+        return f"Planner(method={self.method!r}, complementary={self.complementary}, library={self.library!r})"
+
+    def reset(self) -> None:
+        """Forget the last solved trajectory (a new approach starts)."""
+        self._last = None
+
+    # ------------------------------------------------------------------ public step
+    def step(self, t: float, quad_state: Any, surface: SurfacePrediction) -> PlanResult:
+        """One planning cycle at absolute time ``t``.
+
+        Parameters
+        ----------
+        t : s
+            Absolute time (the clock of ``surface.time`` and the trajectories).
+        quad_state : (9,)
+            Current quadrotor state ``[p, v, a]``.
+        surface : SurfacePrediction
+
+        Returns
+        -------
+        PlanResult
+            Never raises: unusable input gives ``HOLD`` (or ``KEPT`` when a last
+            solved trajectory exists) with a ``reason``.
+        """
+        self._calls = 0
+        try:
+            return self._step(t, quad_state, surface)
+        except Exception as exc:  # noqa: BLE001 - the 30 Hz loop must never die
+            return self._fallback(float("nan"), f"internal error: {type(exc).__name__}: {exc}")
+
+    # ------------------------------------------------------------------ helpers
+    def _result(self, status: PlanStatus, reason: str, t: float, solved: _Solved | None,
+                trajectory: Trajectory | None = None, target: np.ndarray | None = None,
+                outside: bool = False) -> PlanResult:
+        if solved is None:
+            return PlanResult(status=status, reason=reason, trajectory=None, time=t, T_f=math.nan, k=-1,
+                              waypoints=np.zeros((0, 9)), target=None, ruckig_calls=self._calls,
+                              state_outside_limits=outside)
+        traj = trajectory if trajectory is not None else solved.trajectory
+        return PlanResult(status=status, reason=reason, trajectory=traj, time=t, T_f=traj.end_time - t,
+                          k=solved.k, waypoints=solved.waypoints,
+                          target=target if target is not None else solved.target, ruckig_calls=self._calls,
+                          state_outside_limits=outside)
+
+    def _fallback(self, t: float, reason: str, outside: bool = False) -> PlanResult:
+        """No new plan: keep the last solved trajectory if there is one, else HOLD."""
+        if self._last is None:
+            return self._result(PlanStatus.HOLD, reason, t, None, outside=outside)
+        return self._result(PlanStatus.KEPT, reason + "; keeping the last solved trajectory", t, self._last,
+                            outside=outside)
+
+    def _plan(self, x0: np.ndarray, x1: np.ndarray, duration: float) -> Any:
+        self._calls += 1
+        return _ruckig.plan(x0, x1, self.limits, duration)
+
+    def _post_check(self, traj: Trajectory) -> str | None:
+        ttw, rate = traj.thrust_and_body_rate()
+        if ttw > self.limits.thrust_to_weight:
+            return f"thrust-to-weight {ttw:.2f} > {self.limits.thrust_to_weight:g}"
+        if rate > self.limits.max_body_rate:
+            return f"body rate {rate:.1f} rad/s > {self.limits.max_body_rate:g}"
+        return None
+
+    def _outside(self, x: np.ndarray) -> bool:
+        """The state is outside the box (or must leave it: its velocity overshoots while the
+        acceleration is brought to zero at full jerk), or below the ground clearance."""
+        v, a = x[3:6], x[6:9]
+        overshoot = v + a * np.abs(a) / (2.0 * self._jmax)
+        return bool(np.any(np.abs(v) > self._vmax) or np.any(np.abs(overshoot) > self._vmax)
+                    or np.any(a > self._amax) or np.any(a < self._amin) or x[2] < self.limits.min_height)
+
+    # ------------------------------------------------------------------ the chain cache
+    def _chain(self, p_s: np.ndarray, v_s: np.ndarray, phi: float) -> _Chain:
+        """The library chain for this surface (cached; raises the lookup's LodwError)."""
+        zq = round(float(p_s[2]) / CACHE_HEIGHT_QUANTUM)
+        direction = self.library.spec.speed_direction if self.library.spec.surface_speed is not None else None
+        sq = round(float(direction @ v_s) / CACHE_SPEED_QUANTUM) if direction is not None else None
+        key = (phi, zq, sq)
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            if isinstance(hit, LodwError):
+                raise hit
+            return hit
+        try:
+            seq = self.library.query((0.0, 0.0, zq * CACHE_HEIGHT_QUANTUM), v_s, phi)
+        except LodwError as exc:
+            self._store(key, exc)
+            raise
+        chain = self._link_checks(np.array(seq.states), np.array(seq.cover))
+        self._store(key, chain)
+        return chain
+
+    def _store(self, key: tuple, value: _Chain | LodwError) -> None:
+        self._cache[key] = value
+        if len(self._cache) > CACHE_SIZE:
+            self._cache.popitem(last=False)
+
+    def _link_checks(self, states: np.ndarray, cover: np.ndarray) -> _Chain:
+        """Plan every link once; shifts keep its jerk and acceleration, so its post-check holds for all."""
+        n = states.shape[0] - 1
+        T = self.segment_time
+        ok = np.zeros(n, dtype=bool)
+        vlo, vhi = np.full((n, 3), -np.inf), np.full((n, 3), np.inf)
+        zlo = np.full(n, -np.inf)
+        frac = np.linspace(0.0, T, _LINK_VELOCITY_SAMPLES)
+        for i in range(n):
+            traj = self._plan(states[i + 1], states[i], T)
+            if traj is None or traj.duration > T + DURATION_TOL:
+                continue
+            piece = Trajectory.from_phases([_ruckig.axis_phases(traj, 0.0)])
+            ok[i] = self._post_check(piece) is None
+            _, v, _, _ = piece.sample(frac)
+            vlo[i], vhi[i] = v.min(axis=0), v.max(axis=0)
+            zlo[i] = traj.position_extrema[2].min
+        return _Chain(states=states, link_ok=ok, vel_lo_upto=np.minimum.accumulate(vlo),
+                      vel_hi_upto=np.maximum.accumulate(vhi), z_lo=tuple(zlo.tolist()), cover=cover)
+
+    def _links_ok(self, chain: _Chain, d: np.ndarray, k: int) -> bool:
+        """Links ``1..k`` of the chain shifted by ``d`` (with ``d_a = 0``): limits and ground still hold.
+
+        The shift adds the constant velocity ``d_v`` to every link and ``d_p - s d_v`` to its
+        position (``s`` the time before the target, linear over a link: extreme at its ends).
+        """
+        if k == 0:
+            return True
+        if not chain.link_ok[:k].all():
+            return False
+        dv = d[3:6]
+        if np.any(chain.vel_hi_upto[k - 1] + dv > self._vmax) or np.any(chain.vel_lo_upto[k - 1] + dv < -self._vmax):
+            return False
+        dz, dvz, T = float(d[2]), float(dv[2]), self.segment_time
+        floor = self.limits.min_height
+        return all(z + dz - max(i * T * dvz, (i + 1) * T * dvz) >= floor for i, z in enumerate(chain.z_lo[:k]))
+
+    # ------------------------------------------------------------------ FindTime
+    def _candidate(self, t: float, xq: np.ndarray, surface: SurfacePrediction, phi: float,
+                   chain: _Chain | None, T_f: float) -> tuple[_Candidate | None, str]:
+        """Whether ``T_f`` is feasible; the candidate plan's first segment if so.
+
+        ``chain`` is the step's library chain (``None`` for TE), moved to this
+        candidate's terminal state by Property 2.
+        """
+        p_s, v_s = surface.state_at(t + T_f)
+        target = terminal_state_unchecked(p_s, v_s, phi, self.scan)
+        if target[2] < self.limits.min_height:
+            return None, "terminal state below the ground clearance"
+        T = self.segment_time
+        if chain is None:
+            ks = [0]
+            waypoints = target[None, :]
+            d = None
+        else:
+            d = target - chain.states[0]
+            waypoints = _shift_chain(chain.states, d, T)
+            k = _forward_nearest(waypoints[:, 0:3], xq[0:3])
+            k = max(min(k, int(math.floor((T_f - MIN_FIRST_SEGMENT) / T))), 0)
+            ks = [k, k - 1] if k > 0 else [0]
+        why = "first segment unreachable"
+        for k in ks:
+            if chain is not None and not self._links_ok(chain, d, k):
+                why = "a waypoint link violates the limits after the shift"
+                continue
+            duration = T_f - k * T
+            traj = self._plan(xq, waypoints[k], duration)
+            if traj is None or traj.duration > duration + DURATION_TOL:
+                why = "first segment unreachable"
+                continue
+            if traj.position_extrema[2].min < self.limits.min_height:
+                why = "first segment below the ground clearance"
+                continue
+            phases = _ruckig.axis_phases(traj, 0.0)
+            bad = self._post_check(Trajectory.from_phases([phases]))
+            if bad is not None:
+                why = f"first segment: {bad}"
+                continue
+            return _Candidate(T_f=T_f, k=k, waypoints=waypoints[:k + 1], first=phases), ""
+        return None, why
+
+    def _find_time(self, t: float, xq: np.ndarray, surface: SurfacePrediction,
+                   phi: float) -> tuple[_Candidate | None, str]:
+        st = self.settings
+        lo, hi, h = st.min_time, st.max_time, st.scan_step
+        deadline = None if st.time_budget is None else _time.perf_counter() + st.time_budget
+        memo: dict[float, _Candidate | None] = {}
+        last_why = ["no candidate tried"]
+
+        guess = None
+        if self._last is not None:
+            guess = self._last.trajectory.end_time - t
+            if lo <= guess <= hi:
+                hi = min(hi, guess + st.max_delay)
+            else:
+                guess = None
+        start = lo if guess is None else guess
+        # one library lookup per step, at the surface predicted for the warm start; every
+        # candidate moves this chain to its own terminal state (Property 2)
+        chain = None
+        if self.method == "ow":
+            p_s, v_s = surface.state_at(t + start)
+            chain = self._chain(p_s, v_s, phi)
+
+        def feasible(T_f: float) -> _Candidate | None:
+            if T_f not in memo:
+                cand, why = self._candidate(t, xq, surface, phi, chain, T_f)
+                memo[T_f] = cand
+                if cand is None:
+                    last_why[0] = why
+            return memo[T_f]
+
+        def out_of_time() -> bool:
+            return deadline is not None and _time.perf_counter() > deadline
+
+        best: _Candidate | None = feasible(start)
+        bad = None  # largest infeasible T_f below best
+        if best is not None:
+            # walk down with doubling steps until infeasible (or the bracket's bottom)
+            x, step = start, h
+            while x > lo and not out_of_time():
+                x = max(x - step, lo)
+                c = feasible(x)
+                if c is None:
+                    bad = x
+                    break
+                best = c
+                step *= 2.0
+        else:
+            x = start
+            while x < hi and not out_of_time():
+                bad = x
+                x = min(x + h, hi)
+                c = feasible(x)
+                if c is not None:
+                    best = c
+                    break
+        if best is None:
+            if out_of_time():
+                return None, f"FindTime out of time budget ({last_why[0]})"
+            return None, f"FindTime: no feasible T_f in [{lo:g}, {hi:g}] s ({last_why[0]})"
+        if bad is not None:
+            a, b = bad, best.T_f
+            while b - a > st.time_tol and not out_of_time():
+                m = 0.5 * (a + b)
+                c = feasible(m)
+                if c is None:
+                    a = m
+                else:
+                    b, best = m, c
+        return best, ""
+
+    # ------------------------------------------------------------------ PiecewisePlan
+    def _piecewise(self, t: float, xq: np.ndarray, cand: _Candidate) -> tuple[Trajectory | None, str]:
+        T = self.segment_time
+        segments = [[(knots + t, starts, jerks) for knots, starts, jerks in cand.first]]
+        t0 = t + cand.T_f - cand.k * T
+        for i in range(cand.k, 0, -1):
+            traj = self._plan(cand.waypoints[i], cand.waypoints[i - 1], T)
+            if traj is None or traj.duration > T + DURATION_TOL:
+                return None, f"waypoint link {i} -> {i - 1} unreachable"
+            segments.append(_ruckig.axis_phases(traj, t0))
+            t0 += T
+        traj = Trajectory.from_phases(segments)
+        bad = self._post_check(traj)
+        if bad is not None:
+            return None, f"post-check of the whole plan: {bad}"
+        return traj, ""
+
+    # ------------------------------------------------------------------ complementary planner
+    def _complementary(self, t: float, xq: np.ndarray, surface: SurfacePrediction, phi: float,
+                       last: _Solved) -> tuple[Trajectory, np.ndarray]:
+        """Lines 12-17 of Algorithm 2: transform the rest of the last solved trajectory.
+
+        With ``d = x_check - x_end`` (virtual terminal point minus the old end) and
+        ``M = exp(-A T_f)``, the virtual start is ``x_0* = M d + x_start``; the
+        weighted error ``lambda |d - r_T|^2 + (1 - lambda) |M d - r_0|^2`` (``r_T =
+        x_T* - x_end``, ``r_0 = x_q0 - x_start``) is minimised in closed form.
+        """
+        end = last.trajectory.end_time
+        T_f = end - t
+        p_s, v_s = surface.state_at(end)
+        target = terminal_state_unchecked(p_s, v_s, phi, self.scan)
+        rest = last.trajectory.trimmed(t)
+        d = complementary_shift(rest.state_at(t), rest.end_state, xq, target, T_f,
+                                self.settings.sigmoid_weight(T_f))
+        return rest.shifted(d, end), rest.end_state + d
+
+    # ------------------------------------------------------------------ the step
+    def _step(self, t: Any, quad_state: Any, surface: Any) -> PlanResult:
+        try:
+            t = float(t)
+            xq = np.array(quad_state, dtype=np.float64).reshape(9)
+        except (TypeError, ValueError) as exc:
+            return self._fallback(math.nan, f"invalid input: {exc}")
+        if not math.isfinite(t):
+            return self._fallback(t, "invalid input: time is not finite")
+        if not np.all(np.isfinite(xq)):
+            return self._fallback(t, "invalid input: quad_state has NaN/inf")
+        try:
+            phi = float(surface.inclination)
+            ok = (math.isfinite(float(surface.time)) and np.all(np.isfinite(surface.position))
+                  and np.all(np.isfinite(surface.velocity)) and math.isfinite(phi))
+        except (AttributeError, TypeError, ValueError) as exc:
+            return self._fallback(t, f"invalid input: surface is not a SurfacePrediction ({exc})")
+        if not ok:
+            return self._fallback(t, "invalid input: surface prediction has NaN/inf")
+        if not 0.0 <= phi <= math.pi / 2:
+            return self._fallback(t, f"invalid input: inclination {phi:g} rad outside [0, pi/2]")
+        outside = self._outside(xq)
+        note = "; start state outside the limits" if outside else ""
+        last = self._last
+        if last is not None and last.trajectory.end_time - t < self.settings.T_eps:
+            what = "plan frozen" if last.trajectory.end_time > t else "the plan has ended"
+            return self._result(PlanStatus.ATTITUDE_STAGE, f"attitude stage: {what}" + note, t, last,
+                                outside=outside)
+        if not self.limits.perch_acceleration_ok(phi):
+            return self._fallback(t, f"no perching state: g Z_s - g e3 outside the acceleration box at "
+                                     f"{math.degrees(phi):.1f} deg" + note, outside)
+        try:
+            cand, why = self._find_time(t, xq, surface, phi)
+        except LodwError as exc:
+            cand, why = None, f"library: {exc}"
+        if cand is not None:
+            traj, why = self._piecewise(t, xq, cand)
+            if traj is not None:
+                solved = _Solved(trajectory=traj, k=cand.k, waypoints=cand.waypoints, target=cand.waypoints[0])
+                self._last = solved
+                status = PlanStatus.ATTITUDE_STAGE if cand.T_f < self.settings.T_eps else PlanStatus.PLANNED
+                return self._result(status, note.lstrip("; "), t, solved, outside=outside)
+        if self.complementary and last is not None:
+            traj, target = self._complementary(t, xq, surface, phi, last)
+            return self._result(PlanStatus.COMPLEMENTARY, why + note, t, last, trajectory=traj, target=target,
+                                outside=outside)
+        return self._fallback(t, why + note, outside)
+
+
+def complementary_shift(x_start: np.ndarray, x_end: np.ndarray, x_q0: np.ndarray, x_target: np.ndarray,
+                        T_f: float, weight: float) -> np.ndarray:
+    """The shift ``d = x_check* - x_end`` of the approximate complementary planner (closed form).
+
+    Parameters
+    ----------
+    x_start, x_end : (9,)
+        ``x(T_elps)_ls`` and ``x(T_f_ls)_ls``: the rest of the last solved trajectory.
+    x_q0 : (9,)
+        Current state.
+    x_target : (9,)
+        Updated terminal point ``x_T*``.
+    T_f : s
+        Remaining time ``T_f_ls - T_elps``.
+    weight : float
+        ``lambda_1`` in ``[0, 1]`` (all nine ``lambda_1i`` equal, eq. lamdasigmoid);
+        ``Lambda_2 = 1 - Lambda_1``.
+
+    Returns
+    -------
+    (9,) ndarray
+        ``d`` minimising ``e_T^T L1 e_T + e_0^T L2 e_0`` with ``e_T = x_end + d - x_T*``
+        and ``e_0 = exp(-A T_f) d + x_start - x_q0``: the normal equations
+        ``(L1 + M^T L2 M) d = L1 r_T + M^T L2 r_0``.  (The paper writes argmax; the
+        weighted error is what is minimised.)
+    """
+    M = transition_matrix(-T_f)
+    r_T = x_target - x_end
+    r_0 = x_q0 - x_start
+    lhs = weight * np.eye(9) + (1.0 - weight) * (M.T @ M)
+    rhs = weight * r_T + (1.0 - weight) * (M.T @ r_0)
+    return np.linalg.solve(lhs, rhs)

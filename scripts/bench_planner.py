@@ -1,0 +1,128 @@
+"""Planner benchmark: Planner.step (OW and TE) in the paper's 30 Hz approach, and the thrust solve.
+
+Usage::
+
+    python scripts/bench_planner.py            # >= 10^4 steps per method, 2000 thrust solves
+    python scripts/bench_planner.py --quick
+
+The scenario is the paper's simulation (Section V): a 70 degree window at 1.2 m on a car at 3 m/s
+along +Y, detections with uniform noise of +-0.1 m (y, z) and velocity fluctuations of +-0.3 / +-0.1
+m/s (y, z); the quadrotor starts in following mode 2.5-4 m behind and 0.3-1.2 m above the window and
+tracks its plan with Gaussian errors (0.03 m, 0.05 m/s, 0.3 m/s^2).  Every episode is replanned at
+30 Hz until the attitude stage or 6 s.  Prints, from one run: p50/p99/max of ``Planner.step`` (warm
+steps; the first, cold step of each episode separately), ruckig calls per step, the share of each
+status, and p50/p99 of ``solve_switching_times``, beside one 3-DoF ruckig calculation timed in the
+same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import time
+
+import numpy as np
+
+from lodwlib import Library, _ruckig, solve_switching_times, terminal_state
+from lodwlib.config import VehicleLimits
+from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
+from lodwlib.thrust import _free
+
+RATE = 30.0
+INCLINATION = math.radians(70.0)
+
+
+def episode(planner: Planner, rng: np.random.Generator, max_time: float = 6.0) -> tuple[list, list, list, list]:
+    """One approach; returns (warm step times, cold step time, ruckig calls, statuses)."""
+    planner.reset()
+    p_car = np.array([0.0, 0.0, 1.2])
+    v_car = np.array([0.0, 3.0, 0.0])
+    x = np.zeros(9)
+    x[0:3] = p_car + [0.0, -rng.uniform(2.5, 4.0), rng.uniform(0.3, 1.2)]
+    x[3:6] = v_car
+    warm, cold, calls, statuses = [], [], [], []
+    t = 0.0
+    while t < max_time:
+        v_meas = v_car + [0.0, rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1)]
+        p_meas = p_car + v_car * t + [0.0, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)]
+        surf = SurfacePrediction(t, p_meas, v_meas, INCLINATION)
+        t0 = time.perf_counter()
+        res = planner.step(t, x, surf)
+        dt = time.perf_counter() - t0
+        (cold if not warm and not cold else warm).append(dt)
+        calls.append(res.ruckig_calls)
+        statuses.append(str(res.status))
+        if res.trajectory is None or res.status == "attitude_stage":
+            break
+        t += 1.0 / RATE
+        x = res.trajectory.state_at(t) + rng.normal(0.0, [0.03] * 3 + [0.05] * 3 + [0.3] * 3)
+    return warm, cold, calls, statuses
+
+
+def thrust_problem_random(rng: np.random.Generator) -> dict:
+    m = rng.uniform(0.5, 2.0)
+    T = rng.uniform(0.05, 0.4)
+    x0 = rng.normal(0, 1, 4)
+    return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
+                omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
+                weights=rng.uniform(0.5, 2.0, 4))
+
+
+def pct(a: list, q: float) -> float:
+    return float(np.percentile(a, q)) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=10000, help="warm steps per method (at least)")
+    ap.add_argument("--thrust", type=int, default=2000)
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    if a.quick:
+        a.steps, a.thrust = 1000, 200
+    lib = Library.open()
+    rng = np.random.default_rng(7)
+    # time_budget=None: the timing is of the full FindTime, not cut short by the wall-clock budget
+    settings = PlannerSettings(time_budget=None)
+    lim = VehicleLimits()
+    x0 = np.zeros(9)
+    xt = terminal_state([0.0, 2.0, 1.2], [0.0, 3.0, 0.0], 1.2)
+    rt = []
+    for _ in range(2000):
+        t0 = time.perf_counter()
+        _ruckig.plan(x0, xt, lim)
+        rt.append(time.perf_counter() - t0)
+    ruck = float(np.median(rt)) * 1e3
+    print(f"# bench_planner ({a.steps} warm steps per method, {a.thrust} thrust solves)")
+    print(f"one 3-DoF ruckig calculation (same run): median {ruck * 1e3:.1f} us")
+    for method in ("ow", "te"):
+        planner = Planner(lib, method=method, settings=settings)
+        warm, cold, calls, statuses = [], [], [], []
+        episodes = 0
+        while len(warm) < a.steps:
+            w, c, n, s = episode(planner, rng)
+            warm += w
+            cold += c
+            calls += n
+            statuses += s
+            episodes += 1
+        share = collections.Counter(statuses)
+        print(f"{method.upper()}: {len(warm)} warm steps in {episodes} episodes: p50 {pct(warm, 50):.2f} ms "
+              f"({pct(warm, 50) / ruck:.0f}x ruckig), p99 {pct(warm, 99):.2f} ms, max {pct(warm, 100):.2f} ms "
+              f"(goals p50 <= 2, p99 <= 5)")
+        print(f"    cold first steps: p50 {pct(cold, 50):.2f} ms, p99 {pct(cold, 99):.2f} ms; ruckig calls per step "
+              f"mean {np.mean(calls):.1f}, p99 {np.percentile(calls, 99):.0f}")
+        print("    status share: " + ", ".join(f"{k} {v / len(statuses):.1%}" for k, v in share.most_common()))
+    times = []
+    for _ in range(a.thrust):
+        p = thrust_problem_random(rng)
+        t0 = time.perf_counter()
+        solve_switching_times(**p)
+        times.append(time.perf_counter() - t0)
+    print(f"solve_switching_times over {a.thrust} problems: p50 {pct(times, 50):.2f} ms, p99 {pct(times, 99):.2f} ms "
+          f"(goal p99 <= 1 ms)")
+
+
+if __name__ == "__main__":
+    main()
