@@ -13,11 +13,14 @@ import sys
 from typing import Any
 
 import click
+import numpy as np
 
 import lodwlib
 from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
+from lodwlib._atomic import atomic_path
 from lodwlib._parallel import BACKENDS
 from lodwlib.libspec import PRESETS
+from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
 
 __all__ = ["cli"]
 
@@ -210,3 +213,97 @@ def plot_library(file: str | None, out: str, inclinations: tuple[float, ...], he
             raise click.BadParameter(f"must be finite, got {h:g}", param_hint="--height")
     plot(Library.open(file), out, inclinations=phis, heights=list(heights) or None)
     click.echo(f"wrote {out}")
+
+
+#: Sample rate of ``lodw plan --csv`` (Hz).
+CSV_RATE = 100.0
+_CSV_HEADER = "t,px,py,pz,vx,vy,vz,ax,ay,az,jx,jy,jz"
+
+
+def _finite(values: tuple[float, ...], hint: str) -> tuple[float, ...]:
+    if not all(math.isfinite(v) for v in values):
+        raise click.BadParameter(f"must be finite numbers, got {' '.join(f'{v:g}' for v in values)}",
+                                 param_hint=hint)
+    return values
+
+
+@cli.command()
+@click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
+              help="Library file (default: the shipped library).")
+@click.option("--method", type=click.Choice(["ow", "te"]), default="ow", show_default=True,
+              help="ow: through the library's LODWs; te: two-end baseline, straight to the target.")
+@click.option("--quad-state", type=float, nargs=9, required=True, metavar="PX PY PZ VX VY VZ AX AY AZ",
+              help="Current quadrotor state (m, m/s, m/s^2).")
+@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
+              help="Detected contact point at t = 0 (m).")
+@click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
+              help="Detected surface velocity (m/s), constant.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--csv", "csv_out", type=click.Path(dir_okay=False), default=None,
+              help=f"Write samples t, p, v, a, j at {CSV_RATE:g} Hz.")
+@click.option("--plot", "plot_out", type=click.Path(dir_okay=False), default=None,
+              help="Draw the trajectory, waypoints and surface in the Y-Z plane (PNG, PDF, SVG).")
+def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclination_deg: float,
+         surface_position: tuple[float, float, float], surface_velocity: tuple[float, float, float], as_json: bool,
+         csv_out: str | None, plot_out: str | None) -> int:
+    """One planning step (Algorithm 2) at t = 0: rendezvous time, waypoints and segments.
+
+    Exits 1 (with the reason on stderr) when the planner finds no plan (status hold).
+    """
+    phi = _inclination(inclination_deg)
+    x = np.array(_finite(quad_state, "--quad-state"))
+    surf = SurfacePrediction(0.0, _finite(surface_position, "--surface-position"),
+                             _finite(surface_velocity, "--surface-velocity"), phi)
+    lib = Library.open(library)
+    planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
+    res = planner.step(0.0, x, surf)
+    traj = res.trajectory
+    segments = []
+    if traj is not None:
+        b = traj.segment_times
+        segments = [{"start": float(s), "end": float(e), "duration": float(e - s),
+                     "to": f"waypoint {res.k - i}" if res.k - i > 0 else "target"}
+                    for i, (s, e) in enumerate(zip(b[:-1], b[1:], strict=True))]
+    if as_json:
+        click.echo(json.dumps({
+            "status": str(res.status), "reason": res.reason, "method": method, "library": lib.path,
+            "T_f": res.T_f if traj is not None else None, "end_time": res.end_time if traj is not None else None,
+            "k": res.k, "ruckig_calls": res.ruckig_calls, "state_outside_limits": res.state_outside_limits,
+            "target": res.target.tolist() if res.target is not None else None,
+            "waypoints": res.waypoints.tolist(), "segments": segments,
+        }))
+    else:
+        click.echo(f"plan ({method}) from {lib.path}: status {res.status}"
+                   + (f" ({res.reason})" if res.reason else ""))
+        if traj is not None:
+            click.echo(f"T_f = {res.T_f:.4f} s (rendezvous at t = {res.end_time:.4f} s), forward-nearest "
+                       f"LODW k = {res.k}, {res.ruckig_calls} ruckig calculations")
+            cols = ["i", "t (s)", "px", "py", "pz", "vx", "vy", "vz", "ax", "ay", "az"]
+            click.echo("waypoints (i segments before the rendezvous; 0 is the terminal state):")
+            click.echo("".join(f"{c:>9}" for c in cols))
+            for i, w in enumerate(res.waypoints):
+                when = res.end_time - i * lib.segment_time
+                click.echo(f"{i:>9d}{when:>9.3f}" + "".join(f"{v:>9.3f}" for v in w))
+            click.echo("segments:")
+            for s in segments:
+                click.echo(f"  {s['start']:8.4f} -> {s['end']:8.4f} s ({s['duration']:.4f} s) to {s['to']}")
+    if traj is None:
+        click.echo(f"lodw: no plan: {res.reason}", err=True)
+        return 1
+    if csv_out is not None:
+        try:
+            with atomic_path(csv_out) as tmp:
+                np.savetxt(tmp, traj.tabulate(CSV_RATE), delimiter=",", header=_CSV_HEADER, comments="",
+                           fmt="%.9g")
+        except OSError as exc:
+            raise LodwError(f"cannot write {csv_out!r}: {exc}") from exc
+        if not as_json:
+            click.echo(f"wrote {csv_out}")
+    if plot_out is not None:
+        from lodwlib.plotting import plot_plan
+
+        plot_plan(res, surf, plot_out, planner.limits)
+        if not as_json:
+            click.echo(f"wrote {plot_out}")
+    return 0

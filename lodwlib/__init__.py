@@ -4,8 +4,10 @@ Implements Liu et al., "Perching on Moving Inclined Surfaces using Uncertainty
 Tolerant Planner and Thrust Regulation": the reachability oracle and cover
 rates (Definitions 1-3), the transformation rule (Property 2) and the LODW
 search (Algorithm 1); the LODW library over surface heights and inclinations
-(:func:`build_library`, :class:`Library`).  See ``docs/numerical-core.md`` and
-``docs/library-format.md``.
+(:func:`build_library`, :class:`Library`); the real-time planner (Algorithm 2,
+:class:`Planner`, with the TE baseline) and the thrust regulation solver
+(Section IV).  See ``docs/numerical-core.md``, ``docs/library-format.md``,
+``docs/planner.md`` and ``docs/thrust-notes.md``.
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ from .dynamics import surface_frame, terminal_state, transform_waypoints, transi
 from .errors import BuildError, InvalidInputError, LibraryError, LodwError
 from .library import Library, NoLibraryEntryError, default_library_path
 from .libspec import CellStatus, LibrarySpec
+from .planner import Planner, PlannerSettings, PlanResult, PlanStatus, SurfacePrediction
 from .reachability import reachable
 from .thrust import ThrustSchedule, solve_switching_times
+from .trajectory import Trajectory
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
 
 __all__ = [
@@ -38,8 +42,14 @@ __all__ = [
     "LookupKind",
     "NoFeasibleWaypointError",
     "NoLibraryEntryError",
+    "PlanResult",
+    "PlanStatus",
+    "Planner",
+    "PlannerSettings",
     "ScanSpec",
+    "SurfacePrediction",
     "ThrustSchedule",
+    "Trajectory",
     "Uncertainty",
     "VehicleLimits",
     "__version__",

@@ -10,12 +10,13 @@ from typing import Any
 import numpy as np
 
 from . import _ruckig
+from .constants import GRAVITY
 from .dynamics import surface_frame
 from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
 
-__all__ = ["plot_library"]
+__all__ = ["plot_library", "plot_plan"]
 
 #: Samples per chain segment when drawing the piecewise ruckig trajectory.
 _SAMPLES_PER_SEGMENT = 40
@@ -115,6 +116,66 @@ def plot_library(
     try:
         fig.savefig(os.fspath(out), dpi=110)
     except (OSError, ValueError) as exc:  # missing folder, unknown image format
+        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
+    finally:
+        plt.close(fig)
+
+
+def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: Any = None) -> None:
+    """Draw one planning result: the path in the Y-Z plane with its waypoints and the surface,
+    and its velocity and thrust over time.
+
+    Parameters
+    ----------
+    result : PlanResult
+        From :meth:`Planner.step` (not ``HOLD``).
+    surface : SurfacePrediction
+        The surface it was planned for; drawn at the plan's start and at the rendezvous.
+    out : path
+        Image file (format from the suffix).
+    limits : VehicleLimits, optional
+        Draws the ground clearance and the thrust-to-weight limit.
+    """
+    if result.trajectory is None:
+        raise LodwError(f"nothing to plot: the planner holds ({result.reason})")
+    plt = _pyplot()
+    traj = result.trajectory
+    t = np.linspace(traj.start_time, traj.end_time, max(50, int(traj.duration * 200)))
+    p, v, a, _ = traj.sample(t)
+    fig, (ax, axt) = plt.subplots(1, 2, figsize=(11, 4.4))
+    ax.plot(p[:, 1], p[:, 2], lw=1.6, label=f"{result.status}: T_f = {result.T_f:.3f} s, k = {result.k}")
+    bounds = traj.segment_times
+    ends = np.array([traj.state_at(b)[0:3] for b in bounds])
+    ax.plot(ends[:, 1], ends[:, 2], "o", ms=4, color="C0", label="segment ends (waypoints)")
+    ax.plot(result.waypoints[:, 1], result.waypoints[:, 2], "x", ms=6, color="C3",
+            label="shifted LODWs used" if result.waypoints.shape[0] > 1 else "terminal state")
+    _, y_s = surface_frame(float(surface.inclination))
+    for when, style, label in ((traj.start_time, ":", "surface now"), (traj.end_time, "-", "surface at rendezvous")):
+        p_s, _ = surface.state_at(when)
+        line = p_s + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
+        ax.plot(line[:, 1], line[:, 2], style, color="0.2", lw=3, alpha=0.6, label=label)
+    if limits is not None:
+        ax.axhspan(limits.ground_height - 0.3, limits.min_height, color="0.85", zorder=0, label="ground clearance")
+    ax.set_xlabel("y (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title("path in the Y-Z plane")
+    axt.plot(t, v[:, 1], label="v_y (m/s)")
+    axt.plot(t, v[:, 2], label="v_z (m/s)")
+    c = a + np.array([0.0, 0.0, GRAVITY])
+    axt.plot(t, np.linalg.norm(c, axis=1) / GRAVITY, label="thrust / weight")
+    if limits is not None:
+        axt.axhline(limits.thrust_to_weight, color="C2", ls="--", lw=1, label="thrust / weight limit")
+    for b in bounds[1:-1]:
+        axt.axvline(b, color="0.7", lw=0.8)
+    axt.set_xlabel("t (s)")
+    axt.legend(fontsize=7, loc="best")
+    axt.set_title("velocity and thrust (grey: segment boundaries)")
+    fig.tight_layout()
+    try:
+        fig.savefig(os.fspath(out), dpi=110)
+    except (OSError, ValueError) as exc:
         raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
     finally:
         plt.close(fig)

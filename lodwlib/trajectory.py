@@ -120,6 +120,21 @@ class Trajectory:
         out = np.stack([_eval(*axis, tt) for axis in self._axes], axis=-2)  # (..., 3, 4)
         return out[..., 0], out[..., 1], out[..., 2], out[..., 3]
 
+    def tabulate(self, rate: float = 100.0) -> np.ndarray:
+        """Samples at ``rate`` Hz from ``start_time`` to ``end_time`` (both included).
+
+        Returns
+        -------
+        (n, 13) ndarray
+            Columns ``t, px, py, pz, vx, vy, vz, ax, ay, az, jx, jy, jz`` (s, m, m/s, m/s^2, m/s^3).
+        """
+        n = max(int(math.floor(self.duration * rate + 1e-9)), 0)
+        t = self.start_time + np.arange(n + 1) / rate
+        if t[-1] < self.end_time:
+            t = np.append(t, self.end_time)
+        p, v, a, j = self.sample(t)
+        return np.column_stack([t, p, v, a, j])
+
     def state_at(self, t: float) -> np.ndarray:
         """The state ``[p, v, a]`` at absolute time ``t``, shape ``(9,)``."""
         p, v, a, _ = self.sample(float(t))

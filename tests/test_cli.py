@@ -112,3 +112,53 @@ def test_query_info_errors_one_line(args: list[str]) -> None:
     r = _run(*args)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("lodw: error:"), r.stderr
+
+
+PLAN = ["plan", "--quad-state", "0", "-3", "2", "0", "3", "0", "0", "0", "0", "--inclination-deg", "70",
+        "--surface-position", "0", "0", "1.2", "--surface-velocity", "0", "3", "0"]
+
+
+def test_plan_json_csv_plot(tmp_path) -> None:
+    csv, png = tmp_path / "plan.csv", tmp_path / "plan.png"
+    r = _run(*PLAN, "--json", "--csv", str(csv), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["status"] == "planned" and out["T_f"] > 0 and 0 <= out["k"] <= 4
+    assert len(out["waypoints"]) == out["k"] + 1 and len(out["segments"]) == out["k"] + 1
+    assert math.isclose(sum(s["duration"] for s in out["segments"]), out["T_f"], rel_tol=1e-12)
+    want = lodwlib.terminal_state([0, 3 * out["T_f"], 1.2], [0, 3, 0], math.radians(70))
+    assert max(abs(a - b) for a, b in zip(out["target"], want, strict=True)) < 1e-9
+    rows = [line.split(",") for line in csv.read_text().splitlines()]
+    assert rows[0] == "t,px,py,pz,vx,vy,vz,ax,ay,az,jx,jy,jz".split(",")
+    t = [float(r[0]) for r in rows[1:]]
+    assert t[0] == 0.0 and math.isclose(t[-1], out["T_f"], abs_tol=1e-9) and math.isclose(t[1], 0.01)
+    assert [float(v) for v in rows[1][1:10]] == [0, -3, 2, 0, 3, 0, 0, 0, 0]
+    last = [float(v) for v in rows[-1][1:10]]
+    assert max(abs(a - b) for a, b in zip(last, want, strict=True)) < 1e-6
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = _run(*PLAN, "--method", "te")
+    assert r.returncode == 0 and "status planned" in r.stdout and "to target" in r.stdout
+
+
+def test_plan_no_plan_exits_1() -> None:
+    args = list(PLAN)
+    args[args.index("1.2")] = "-3"  # the surface underground: no perching state
+    r = _run(*args)
+    assert r.returncode == 1 and "status hold" in r.stdout
+    assert r.stderr.strip().startswith("lodw: no plan:") and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("change", [("--quad-state", "nan"), ("--inclination-deg", "91"), ("--method", "xx"),
+                                    ("--surface-velocity", "inf"), ("--library", "/nonexistent.h5")])
+def test_plan_errors_one_line(change: tuple[str, str], tmp_path) -> None:
+    opt, value = change
+    args = list(PLAN)
+    if opt in args:
+        args[args.index(opt) + 1] = value
+    else:
+        args += [opt, value]
+    r = _run(*args)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("lodw: error:"), r.stderr
+    r = _run(*PLAN, "--csv", str(tmp_path / "missing" / "p.csv"))
+    assert r.returncode == 2 and r.stderr.startswith("lodw: error:")
