@@ -4,8 +4,10 @@ Implements Liu et al., "Perching on Moving Inclined Surfaces using Uncertainty
 Tolerant Planner and Thrust Regulation": the reachability oracle and cover
 rates (Definitions 1-3), the transformation rule (Property 2) and the LODW
 search (Algorithm 1); the LODW library over surface heights and inclinations
-(:func:`build_library`, :class:`Library`).  See ``docs/numerical-core.md`` and
-``docs/library-format.md``.
+(:func:`build_library`, :class:`Library`); the thrust regulation of Section IV
+(:func:`solve_switching_times`, :func:`thrust_problem`, :class:`ThrustRegulator`).
+See ``docs/numerical-core.md``, ``docs/library-format.md`` and
+``docs/thrust-notes.md``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from .errors import BuildError, InvalidInputError, LibraryError, LodwError
 from .library import Library, NoLibraryEntryError, default_library_path
 from .libspec import CellStatus, LibrarySpec
 from .reachability import reachable
+from .regulator import RegulatorStatus, ThrustCommand, ThrustRegulator, thrust_problem
 from .thrust import ThrustSchedule, solve_switching_times
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
 
@@ -38,7 +41,10 @@ __all__ = [
     "LookupKind",
     "NoFeasibleWaypointError",
     "NoLibraryEntryError",
+    "RegulatorStatus",
     "ScanSpec",
+    "ThrustCommand",
+    "ThrustRegulator",
     "ThrustSchedule",
     "Uncertainty",
     "VehicleLimits",
@@ -54,6 +60,7 @@ __all__ = [
     "solve_switching_times",
     "surface_frame",
     "terminal_state",
+    "thrust_problem",
     "transform_waypoints",
     "transition_matrix",
 ]
