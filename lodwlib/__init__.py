@@ -5,9 +5,10 @@ Tolerant Planner and Thrust Regulation": the reachability oracle and cover
 rates (Definitions 1-3), the transformation rule (Property 2) and the LODW
 search (Algorithm 1); the LODW library over surface heights and inclinations
 (:func:`build_library`, :class:`Library`); the real-time planner (Algorithm 2,
-:class:`Planner`, with the TE baseline) and the thrust regulation solver
-(Section IV).  See ``docs/numerical-core.md``, ``docs/library-format.md``,
-``docs/planner.md`` and ``docs/thrust-notes.md``.
+:class:`Planner`, with the TE baseline) and the thrust regulation of Section IV
+(:func:`solve_switching_times`, :func:`thrust_problem`, :class:`ThrustRegulator`).
+See ``docs/numerical-core.md``, ``docs/library-format.md``, ``docs/planner.md``
+and ``docs/thrust-notes.md``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from .library import Library, NoLibraryEntryError, default_library_path
 from .libspec import CellStatus, LibrarySpec
 from .planner import Planner, PlannerSettings, PlanResult, PlanStatus, SurfacePrediction
 from .reachability import reachable
+from .regulator import RegulatorStatus, ThrustCommand, ThrustRegulator, thrust_problem
 from .thrust import ThrustSchedule, solve_switching_times
 from .trajectory import Trajectory
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
@@ -46,8 +48,11 @@ __all__ = [
     "PlanStatus",
     "Planner",
     "PlannerSettings",
+    "RegulatorStatus",
     "ScanSpec",
     "SurfacePrediction",
+    "ThrustCommand",
+    "ThrustRegulator",
     "ThrustSchedule",
     "Trajectory",
     "Uncertainty",
@@ -64,6 +69,7 @@ __all__ = [
     "solve_switching_times",
     "surface_frame",
     "terminal_state",
+    "thrust_problem",
     "transform_waypoints",
     "transition_matrix",
 ]

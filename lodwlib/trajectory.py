@@ -95,6 +95,11 @@ class Trajectory:
         return cls(axes, bounds)
 
     @property
+    def knots(self) -> np.ndarray:
+        """Absolute times where some axis's jerk may jump (all phase boundaries, sorted), ``(K,)`` s."""
+        return np.unique(np.concatenate([axis[0] for axis in self._axes]))
+
+    @property
     def duration(self) -> float:
         """``end_time - start_time`` (s)."""
         return self.end_time - self.start_time
@@ -181,7 +186,7 @@ class Trajectory:
         where ``|c|`` falls below :data:`FREE_FALL_ACCEL` with nonzero jerk (the
         thrust direction is undefined there).
         """
-        knots = np.unique(np.concatenate([axis[0] for axis in self._axes]))
+        knots = self.knots
         lo = knots[:-1]
         width = np.diff(knots)
         mid = lo + 0.5 * width
