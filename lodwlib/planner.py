@@ -398,8 +398,9 @@ class Planner:
         self._calls = 0
         try:
             return self._step(t, quad_state, surface)
-        except Exception as exc:  # noqa: BLE001 - the 30 Hz loop must never die
-            return self._fallback(float("nan"), f"internal error: {type(exc).__name__}: {exc}")
+        except Exception as exc:  # the 30 Hz loop must never die
+            when = t if isinstance(t, float) and math.isfinite(t) else math.nan
+            return self._fallback(when, f"internal error: {type(exc).__name__}: {exc}")
 
     # ------------------------------------------------------------------ helpers
     def _result(self, status: PlanStatus, reason: str, t: float, solved: _Solved | None,

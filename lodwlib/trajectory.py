@@ -166,7 +166,9 @@ class Trajectory:
         return Trajectory(axes, self.segment_times)
 
     def trimmed(self, t0: float) -> Trajectory:
-        """The part after absolute time ``t0`` (``start_time <= t0 < end_time``)."""
+        """The part after absolute time ``t0`` (``t0 < end_time``; itself for ``t0 <= start_time``)."""
+        if t0 <= self.start_time:
+            return self
         axes = []
         for knots, starts, jerks in self._axes:
             i = min(max(int(np.searchsorted(knots, t0, side="right")) - 1, 0), jerks.size - 1)

@@ -11,8 +11,9 @@ m/s (y, z); the quadrotor starts in following mode 2.5-4 m behind and 0.3-1.2 m 
 tracks its plan with Gaussian errors (0.03 m, 0.05 m/s, 0.3 m/s^2).  Every episode is replanned at
 30 Hz until the attitude stage or 6 s.  Prints, from one run: p50/p99/max of ``Planner.step`` (warm
 steps; the first, cold step of each episode separately), ruckig calls per step, the share of each
-status, and p50/p99 of ``solve_switching_times``, beside one 3-DoF ruckig calculation timed in the
-same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
+status, p50/p99 of ``ThrustRegulator.command`` in the attitude stages of those episodes, and
+p50/p99 of ``solve_switching_times`` on random problems, beside one 3-DoF ruckig calculation timed in
+the same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import time
 
 import numpy as np
 
-from lodwlib import Library, _ruckig, solve_switching_times, terminal_state
+from lodwlib import GRAVITY, Library, ThrustRegulator, _ruckig, solve_switching_times, terminal_state
 from lodwlib.config import VehicleLimits
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
 from lodwlib.thrust import _free
@@ -33,16 +34,21 @@ RATE = 30.0
 INCLINATION = math.radians(70.0)
 
 
-def episode(planner: Planner, rng: np.random.Generator, max_time: float = 6.0) -> tuple[list, list, list, list]:
-    """One approach; returns (warm step times, cold step time, ruckig calls, statuses)."""
+def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulator,
+            max_time: float = 6.0) -> tuple[list, list, list, list, list]:
+    """One approach; returns (warm step times, cold step time, ruckig calls, statuses, regulator times).
+
+    In the attitude stage the regulator is called every cycle until the rendezvous.
+    """
     planner.reset()
     p_car = np.array([0.0, 0.0, 1.2])
     v_car = np.array([0.0, 3.0, 0.0])
     x = np.zeros(9)
     x[0:3] = p_car + [0.0, -rng.uniform(2.5, 4.0), rng.uniform(0.3, 1.2)]
     x[3:6] = v_car
-    warm, cold, calls, statuses = [], [], [], []
+    warm, cold, calls, statuses, reg = [], [], [], [], []
     t = 0.0
+    noise = [0.03] * 3 + [0.05] * 3 + [0.3] * 3
     while t < max_time:
         v_meas = v_car + [0.0, rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1)]
         p_meas = p_car + v_car * t + [0.0, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)]
@@ -53,11 +59,21 @@ def episode(planner: Planner, rng: np.random.Generator, max_time: float = 6.0) -
         (cold if not warm and not cold else warm).append(dt)
         calls.append(res.ruckig_calls)
         statuses.append(str(res.status))
-        if res.trajectory is None or res.status == "attitude_stage":
+        if res.trajectory is None:
+            break
+        if res.status == "attitude_stage":
+            while t < res.end_time:
+                a = res.trajectory.sample(t)[2]
+                roll = math.atan2(-a[1], a[2] + GRAVITY) + rng.normal(0.0, 0.02)
+                t0 = time.perf_counter()
+                regulator.command(t, x, roll, None, res, surf)
+                reg.append(time.perf_counter() - t0)
+                t += 1.0 / RATE
+                x = res.trajectory.state_at(t) + rng.normal(0.0, noise)
             break
         t += 1.0 / RATE
-        x = res.trajectory.state_at(t) + rng.normal(0.0, [0.03] * 3 + [0.05] * 3 + [0.3] * 3)
-    return warm, cold, calls, statuses
+        x = res.trajectory.state_at(t) + rng.normal(0.0, noise)
+    return warm, cold, calls, statuses, reg
 
 
 def thrust_problem_random(rng: np.random.Generator) -> dict:
@@ -96,16 +112,19 @@ def main() -> None:
     ruck = float(np.median(rt)) * 1e3
     print(f"# bench_planner ({a.steps} warm steps per method, {a.thrust} thrust solves)")
     print(f"one 3-DoF ruckig calculation (same run): median {ruck * 1e3:.1f} us")
+    regulator = ThrustRegulator(1.0, -0.3 * GRAVITY, 0.3 * GRAVITY, scan=lib.spec.scan)
+    reg_times = []
     for method in ("ow", "te"):
         planner = Planner(lib, method=method, settings=settings)
         warm, cold, calls, statuses = [], [], [], []
         episodes = 0
         while len(warm) < a.steps:
-            w, c, n, s = episode(planner, rng)
+            w, c, n, s, r = episode(planner, rng, regulator)
             warm += w
             cold += c
             calls += n
             statuses += s
+            reg_times += r
             episodes += 1
         share = collections.Counter(statuses)
         print(f"{method.upper()}: {len(warm)} warm steps in {episodes} episodes: p50 {pct(warm, 50):.2f} ms "
@@ -114,6 +133,8 @@ def main() -> None:
         print(f"    cold first steps: p50 {pct(cold, 50):.2f} ms, p99 {pct(cold, 99):.2f} ms; ruckig calls per step "
               f"mean {np.mean(calls):.1f}, p99 {np.percentile(calls, 99):.0f}")
         print("    status share: " + ", ".join(f"{k} {v / len(statuses):.1%}" for k, v in share.most_common()))
+    print(f"ThrustRegulator.command in the attitude stages above ({len(reg_times)} cycles): p50 "
+          f"{pct(reg_times, 50):.2f} ms, p99 {pct(reg_times, 99):.2f} ms")
     times = []
     for _ in range(a.thrust):
         p = thrust_problem_random(rng)
