@@ -8,13 +8,13 @@ piecewise-constant ``f_o`` it is a closed form of the switching times.
 
 The problem over all ``f_o(t)`` in ``[f_low, f_high]`` is convex (linear
 dynamics, quadratic cost, box), so its optimum is global; the costate is
-linear in time, so the optimum is bang-bang.  :func:`solve_switching_times`
-finds it in two stages: the problem discretised on a coarse grid with a small
-regulariser (unique optimum also where the target is reachable exactly),
-solved by Newton's method with continuation on its 4-dimensional dual, gives
-the switching structure; Gauss-Newton on the closed-form terminal state and
-its exact gradient then polishes the switching times (see
-``docs/thrust-notes.md``).
+linear in time, so the optimum is bang-bang, switching at the sign changes of
+``s(t) = lam^T g(t)`` with ``lam = Gamma (X(T) - X_T)``.
+:func:`solve_switching_times` polishes candidate switching times by an
+active-set Newton method on the closed-form terminal state and its exact
+derivatives, and certifies the result by the duality gap of the convex
+problem, which is zero exactly when the switches are the sign changes of
+``s`` (see ``docs/thrust-notes.md``).
 """
 
 from __future__ import annotations
@@ -31,17 +31,31 @@ __all__ = ["ThrustSchedule", "solve_switching_times", "terminal_transformed_stat
 
 #: Below this |omega h| (half-interval phase) the closed forms switch to their Taylor series.
 _SERIES_BELOW = 1e-3
-#: Intervals of the discretised, regularised problem that finds the switching structure.
-_COARSE_INTERVALS = 128
-#: Relative size of the regulariser of the coarse problem (it only has to reveal the structure).
-_COARSE_EPS = 1e-6
-#: Newton iterations per continuation stage on the coarse dual.
-_MAX_NEWTON = 20
-#: Factor by which the regulariser shrinks per continuation stage.
-_EPS_FACTOR = 8.0
-#: Function evaluations of the Gauss-Newton polish of the switching times, and its tolerances.
-_MAX_POLISH = 100
-_POLISH_XTOL = 1e-15
+#: Grid of the switching function: this many intervals, plus this many per radian of roll over the horizon.
+_GRID_MIN = 16
+_GRID_PER_RAD = 8.0
+#: Newton iterations on the switching times per start (including the KKT checks).
+_MAX_NEWTON = 50
+#: Converged: reduced gradient below this times its bound, a Newton step below this times the horizon, or
+#: a predicted decrease (Newton decrement) below this times the cost.
+_GRAD_TOL = 1e-13
+_STEP_TOL = 1e-12
+_DECREMENT_TOL = 1e-12
+#: A constraint is released when its KKT multiplier is below minus this times the gradient's bound.
+_KKT_TOL = 1e-10
+#: Ridge (relative to the mean diagonal) where the Newton matrix is not positive definite.
+_RIDGE = 1e-12
+#: Sufficient decrease (Armijo) and the most halvings of the backtracking line search.
+_ARMIJO = 1e-4
+_MAX_HALVINGS = 12
+#: Newton steps that refine each zero (and extremum) of the switching function from its grid bracket.
+_ROOT_STEPS = 3
+#: Accepted relative duality gap: then J - min J <= 2 gap <= _GAP_RTOL J.
+_GAP_RTOL = 1e-8
+#: A cost below this times the problem's squared scale (``|c| + max|f| int |g|``, Gamma-weighted) is zero.
+_ZERO_COST = 1e-24
+#: Restarts from the sign changes of the switching function at the last polished schedule, per start.
+_MAX_ROUNDS = 4
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
@@ -142,131 +156,388 @@ class ThrustSchedule:
         return float(length @ vals / (t1 - t0))
 
 
-def _kernel(tau: np.ndarray, phi0: float, omega: float, T: float, m: float) -> np.ndarray:
-    """``g(tau)``, shape ``(..., 4)``."""
-    ph = phi0 + omega * tau
-    rem = T - tau
-    sn, cs = np.sin(ph), np.cos(ph)
-    return np.stack([-rem * sn, -sn, rem * cs, cs], axis=-1) / m
+class _Problem:
+    """One instance of the convex problem, with the scalar closed forms of the solver's inner loops.
 
+    The vectors have 4 entries, where numpy's per-call overhead (about 1 us) exceeds the arithmetic, so
+    the closed forms are pure-Python floats; only the switching function is sampled with numpy, on a grid of
+    :data:`_GRID_MIN` + :data:`_GRID_PER_RAD` per radian of roll intervals.
 
-def _coarse(c: np.ndarray, gam: np.ndarray, phi0: float, omega: float, T: float, m: float, fl: float,
-            fu: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """Discretised convex problem (regularised), by Newton on its 4-D dual with continuation.
-
-    The regulariser ``eps/2 int (u - mid)^2`` makes ``u*(lam) = clip(mid - s/eps)``
-    and the dual smooth; ``eps`` starts large (all intervals unsaturated) and
-    shrinks by :data:`_EPS_FACTOR` per stage down to :data:`_COARSE_EPS` of its
-    start, each stage warm-started, so that Newton always sees curvature.
-    Returns the interval edges ``(K+1,)``, the control per interval ``(K,)``
-    and its (unregularised) cost.
+    Parameters
+    ----------
+    x, xt : (4,)
+        Initial and target transformed states.
+    phi0 : rad
+    omega : rad/s
+    T : s
+    m : kg
+    fl, fu : N
+    gam : (4,)
+        Diagonal of ``Gamma``.
     """
-    edges = np.linspace(0.0, T, _COARSE_INTERVALS + 1)
-    G = _kernel_integrals(edges[:-1], edges[1:], phi0, omega, T, m).T  # (4, K)
-    h = np.diff(edges)
-    mid, half, inv = 0.5 * (fl + fu), 0.5 * (fu - fl), 1.0 / gam
-    lam = gam * (c + G @ np.full(h.size, mid))
-    eps = float(np.max(np.abs(lam @ G) / h)) / half + 1e-300
-    eps_end = eps * _COARSE_EPS
 
-    def dual(lv: np.ndarray, e: float) -> tuple[float, np.ndarray]:
-        uv = np.clip(mid - (lv @ G) / (h * e), fl, fu)
-        return float(-0.5 * lv @ (inv * lv) + lv @ (c + G @ uv) + 0.5 * e * h @ (uv - mid) ** 2), uv
+    __slots__ = ("phi0", "omega", "T", "m", "fl", "fu", "gam", "c", "ft", "base", "zero_cost", "gnorm", "step",
+                 "trig")
 
-    while True:
-        val, u = dual(lam, eps)
-        for _ in range(_MAX_NEWTON):
-            grad = c + G @ u - inv * lam
-            free = (u > fl) & (u < fu)
-            hess = -np.diag(inv) - (G[:, free] / (h[free] * eps)) @ G[:, free].T
-            step = -np.linalg.solve(hess, grad)
-            t = 1.0
-            while t > 1e-12:  # backtracking: the dual is concave, a Newton step may overshoot a kink
-                cval, cu = dual(lam + t * step, eps)
-                if cval >= val:
-                    break
-                t *= 0.5
-            else:
-                break
-            lam, val, u = lam + t * step, cval, cu
-            if t * np.abs(step).max() <= 1e-13 * (np.abs(lam).max() + 1e-300):
-                break
-        if eps <= eps_end:
+    def __init__(self, x: np.ndarray, xt: np.ndarray, phi0: float, omega: float, T: float, m: float, fl: float,
+                 fu: float, gam: np.ndarray) -> None:
+        self.phi0, self.omega, self.T, self.m, self.fl, self.fu = phi0, omega, T, m, fl, fu
+        self.gam = tuple(float(v) for v in gam)
+        x0, x1, x2, x3 = (float(v) for v in x)
+        c = (x0 + T * x1 - float(xt[0]), x1 - float(xt[1]), x2 + T * x3 - float(xt[2]), x3 - float(xt[3]))
+        self.c = c
+        # residual of f_o = f_low throughout; each switch then adds (u_before - u_after) int_0^t g
+        ft = self.ft = self.integral(T)
+        self.base = tuple(c[k] + fl * ft[k] for k in range(4))
+        fmax = max(abs(fl), abs(fu))
+        reach = (T * T / m, T / m, T * T / m, T / m)  # bound of |int_0^T g_k|
+        self.zero_cost = _ZERO_COST * sum(self.gam[k] * (abs(c[k]) + fmax * reach[k]) ** 2 for k in range(4))
+        self.gnorm = math.sqrt(sum(self.gam[k] * (reach[k] / T) ** 2 for k in range(4)))  # bound of |g|_Gamma
+        k = _GRID_MIN + math.ceil(_GRID_PER_RAD * abs(omega) * T)
+        self.step = T / k
+        tg = np.linspace(0.0, T, k + 1)
+        ph = phi0 + omega * tg
+        sn, cs, rem = np.sin(ph), np.cos(ph), T - tg
+        # on the grid: m s = [-lam_0, lam_2, -lam_1, lam_3] . trig, m ds/dt likewise (see switching_on_grid)
+        self.trig = np.array([rem * sn, rem * cs, sn, cs])
+
+    def integral(self, t: float) -> tuple[float, float, float, float]:
+        """``int_0^t g(tau) dtau`` (see :func:`_kernel_integrals`, here with ``a = 0, b = t``)."""
+        h = 0.5 * t
+        x = self.omega * h
+        if abs(x) < _SERIES_BELOW:
+            x2 = x * x
+            sc, q = 1.0 - x2 / 6.0 + x2 * x2 / 120.0, x / 3.0 - x * x2 / 30.0
+        else:
+            sx = math.sin(x)
+            sc, q = sx / x, (sx - x * math.cos(x)) / (x * x)
+        th = self.phi0 + x
+        cs, sn = math.cos(th), math.sin(th)
+        a = 2.0 * h * sc / self.m
+        b = 2.0 * h * h * q / self.m
+        rc = self.T - h
+        return b * cs - rc * a * sn, -a * sn, rc * a * cs + b * sn, a * cs
+
+    def kernel(self, t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """``g(t)`` and ``dg/dt(t)``, each (4,)."""
+        om = self.omega
+        ph = self.phi0 + om * t
+        sn, cs = math.sin(ph) / self.m, math.cos(ph) / self.m
+        rem = self.T - t
+        return (-rem * sn, -sn, rem * cs, cs), (sn - om * rem * cs, -om * cs, -cs - om * rem * sn, -om * sn)
+
+    def residual(self, times: list[float]) -> list[float]:
+        """``X(T) - X_T`` (4,) of the bang-bang ``f_o`` switching at ``times`` (sorted, in ``[0, T]``)."""
+        r = list(self.base)
+        du = self.fu - self.fl
+        for i, t in enumerate(times):
+            f = self.integral(t)
+            s = -du if i % 2 == 0 else du
+            r[0] += s * f[0]
+            r[1] += s * f[1]
+            r[2] += s * f[2]
+            r[3] += s * f[3]
+        if len(times) % 2 == 1:  # ends at f_high
+            ft = self.ft
+            r[0] += du * ft[0]
+            r[1] += du * ft[1]
+            r[2] += du * ft[2]
+            r[3] += du * ft[3]
+        return r
+
+    def cost(self, r: list[float]) -> float:
+        """``r^T Gamma r``."""
+        g = self.gam
+        return g[0] * r[0] * r[0] + g[1] * r[1] * r[1] + g[2] * r[2] * r[2] + g[3] * r[3] * r[3]
+
+    def switching(self, lam: list[float], t: float) -> tuple[float, float]:
+        """Switching function ``s(t) = lam^T g(t)`` and ``ds/dt``."""
+        g, d = self.kernel(t)
+        return (lam[0] * g[0] + lam[1] * g[1] + lam[2] * g[2] + lam[3] * g[3],
+                lam[0] * d[0] + lam[1] * d[1] + lam[2] * d[2] + lam[3] * d[3])
+
+    def switching_on_grid(self, lam: list[float]) -> np.ndarray:
+        """``s`` and ``ds/dt`` on the grid, shape ``(2, K + 1)``.
+
+        ``g = [-(T-t) sin, -sin, (T-t) cos, cos] / m`` and ``dg/dt`` are combinations of the rows
+        ``[(T-t) sin, (T-t) cos, sin, cos]`` of :attr:`trig`.
+        """
+        l0, l1, l2, l3 = lam
+        w = self.omega
+        return np.dot([[-l0, l2, -l1, l3], [-w * l2, -w * l0, l0 - w * l3, -w * l1 - l2]], self.trig) / self.m
+
+
+def _ldl_solve(a: list[list[float]], b: list[float]) -> list[float] | None:
+    """``a^-1 b`` for a small symmetric ``a`` (overwritten) by ``L D L^T``; ``None`` unless positive definite."""
+    n = len(b)
+    for j in range(n):
+        aj = a[j]
+        for k in range(j):
+            aj[j] -= aj[k] * aj[k] * a[k][k]
+        if not aj[j] > 0.0:
+            return None
+        for i in range(j + 1, n):
+            ai = a[i]
+            v = ai[j]
+            for k in range(j):
+                v -= ai[k] * aj[k] * a[k][k]
+            ai[j] = v / aj[j]
+    y = b[:]
+    for i in range(n):
+        ai = a[i]
+        for k in range(i):
+            y[i] -= ai[k] * y[k]
+    for i in range(n):
+        y[i] /= a[i][i]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            y[i] -= a[k][i] * y[k]
+    return y
+
+
+def _free_groups(act: list[bool]) -> list[tuple[int, int]]:
+    """Runs ``(first, last)`` of switches tied by active order constraints that can still move.
+
+    ``act[c]`` is constraint ``c`` (``t_0 >= 0``; ``t_c >= t_(c-1)``; ``t_(n-1) <= T`` for ``c = n``).  A run
+    touching an active bound is fixed, and so is a run of even size (its switches cancel: moving it changes
+    nothing); a run of odd size moves as one switch.
+    """
+    n = len(act) - 1
+    out = []
+    i = 0
+    while i < n:
+        j = i
+        while j + 1 < n and act[j + 1]:
+            j += 1
+        if not ((i == 0 and act[0]) or (j == n - 1 and act[n]) or (j - i) % 2 == 1):
+            out.append((i, j))
+        i = j + 1
+    return out
+
+
+def _most_negative_multiplier(grad: list[float], act: list[bool]) -> tuple[float, int]:
+    """Most negative KKT multiplier of the active order constraints, and its constraint.
+
+    With ``a_c = e_c - e_(c-1)`` (``e_-1 = e_n = 0``) the gradient of the cost is ``sum mu_c a_c``, so
+    ``grad_i = mu_i - mu_(i+1)``: solved along each run of active constraints, from whichever end is not a
+    bound (both ends bounds cannot be active together).
+    """
+    n = len(grad)
+    best, where = math.inf, -1
+    c = 0
+    while c <= n:
+        if not act[c]:
+            c += 1
+            continue
+        e = c
+        while e + 1 <= n and act[e + 1]:
+            e += 1
+        mu = {}
+        if e < n:  # backward from grad_e = mu_e
+            mu[e] = grad[e]
+            for k in range(e - 1, c - 1, -1):
+                mu[k] = grad[k] + mu[k + 1]
+        else:  # forward from grad_(c-1) = -mu_c
+            mu[c] = -grad[c - 1]
+            for k in range(c, e):
+                mu[k + 1] = mu[k] - grad[k]
+        for k, v in mu.items():
+            if v < best:
+                best, where = v, k
+        c = e + 1
+    return best, where
+
+
+def _newton_step(grad: list[float], curv: list[float], wg: list[tuple[float, ...]], gam: tuple[float, ...]
+                 ) -> list[float]:
+    """Newton step of ``J/2`` on free switches: gradient ``sigma_i s(t_i)``, curvature ``sigma_i s'(t_i)``.
+
+    ``wg`` are the columns ``sigma_i g(t_i)`` of ``d X(T) / d t``.  Where the Hessian is not positive
+    definite, the Gauss-Newton matrix plus a ridge of :data:`_RIDGE` (relative) is used.
+    """
+    g0, g1, g2, g3 = gam
+    gn = [[g0 * a[0] * b[0] + g1 * a[1] * b[1] + g2 * a[2] * b[2] + g3 * a[3] * b[3] for b in wg] for a in wg]
+    neg = [-v for v in grad]
+    step = _ldl_solve([[v + curv[a] if a == b else v for b, v in enumerate(row)] for a, row in enumerate(gn)], neg)
+    if step is None:
+        m = len(grad)
+        ridge = _RIDGE * sum(gn[a][a] for a in range(m)) / m + 1e-300
+        for a in range(m):
+            gn[a][a] += ridge
+        step = _ldl_solve(gn, neg)
+    return step if step is not None else [0.0] * len(grad)
+
+
+def _polish(pr: _Problem, start: list[float]) -> tuple[list[float], list[float], float]:
+    """Active-set Newton on sorted switching times in ``[0, T]`` (``f_o(0) = f_low``), exact derivatives.
+
+    With ``sigma_i = u_before - u_after`` of switch ``i``, ``d X(T) / d t_i = sigma_i g(t_i)``, so the
+    gradient of ``J/2`` is ``sigma_i s(t_i)`` (``s = lam^T g``, ``lam = Gamma (X(T) - X_T)``) and its Hessian
+    ``sigma_i sigma_j g_i^T Gamma g_j + delta_ij sigma_i s'(t_i)``; where that is not positive definite, the
+    Gauss-Newton part (plus a ridge) is used instead.  A step stops at the first order or bound constraint
+    it meets, which becomes active (a switch at 0 or ``T``, or two coinciding switches that cancel); when the
+    free switches have converged, the constraint with the most negative KKT multiplier is released.
+    Returns the times, the residual ``X(T) - X_T`` and the cost at a KKT point (or after
+    :data:`_MAX_NEWTON` iterations).
+    """
+    T = pr.T
+    n = len(start)
+    t = sorted(min(max(v, 0.0), T) for v in start)
+    du = pr.fu - pr.fl
+    sig = [-du if i % 2 == 0 else du for i in range(n)]
+    g0, g1, g2, g3 = pr.gam
+    act = [t[0] <= 0.0] + [t[c] <= t[c - 1] for c in range(1, n)] + [t[-1] >= T]
+    groups = _free_groups(act)
+    r = pr.residual(t)
+    f = pr.cost(r)
+    stalled = False
+    for _ in range(_MAX_NEWTON):
+        if f <= pr.zero_cost:
             break
-        eps = max(eps / _EPS_FACTOR, eps_end)
-    r = c + G @ u  # u is the control of the final lam and eps
-    return edges, u, float(r @ (gam * r))
+        l0, l1, l2, l3 = g0 * r[0], g1 * r[1], g2 * r[2], g3 * r[3]
+        gscale = abs(du) * pr.gnorm * math.sqrt(f)  # bound of |d(J/2)/dt_i|
+        full, dfull, wfull = [], [], []
+        for i in range(n):
+            (a0, a1, a2, a3), (d0, d1, d2, d3) = pr.kernel(t[i])
+            s = sig[i]
+            full.append(s * (l0 * a0 + l1 * a1 + l2 * a2 + l3 * a3))
+            dfull.append(s * (l0 * d0 + l1 * d1 + l2 * d2 + l3 * d3))
+            wfull.append((s * a0, s * a1, s * a2, s * a3))
+        grad = [full[i] for i, _ in groups]  # a group of odd size moves like its first switch
+        if not stalled and groups and max(abs(v) for v in grad) > _GRAD_TOL * gscale:
+            step = _newton_step(grad, [dfull[i] for i, _ in groups], [wfull[i] for i, _ in groups], pr.gam)
+            slope = sum(g * v for g, v in zip(grad, step))
+            stalled = -slope <= _DECREMENT_TOL * f or max(abs(v) for v in step) <= _STEP_TOL * T
+        if stalled or not groups or max(abs(v) for v in grad) <= _GRAD_TOL * gscale:
+            stalled = False  # the free switches have converged: check the multipliers
+            mu, c = _most_negative_multiplier(full, act)
+            if mu < -_KKT_TOL * gscale:
+                act[c] = False
+                groups = _free_groups(act)
+                continue
+            break
+        d = [0.0] * n
+        for (i, j), v in zip(groups, step):
+            for k in range(i, j + 1):
+                d[k] = v
+        amax, block = 1.0, -1
+        for c in range(n + 1):
+            if act[c]:
+                continue
+            rate = (d[c] if c < n else 0.0) - (d[c - 1] if c > 0 else 0.0)
+            if rate < 0.0:
+                room = max((t[c] if c < n else T) - (t[c - 1] if c > 0 else 0.0), 0.0)
+                if room + amax * rate < 0.0:
+                    amax, block = room / -rate, c
+        alpha = amax
+        for _ in range(_MAX_HALVINGS):
+            tn = []
+            lo = 0.0
+            for k in range(n):  # clipped to [t_(k-1), T] against rounding
+                v = t[k] + alpha * d[k]
+                lo = T if v >= T else (v if v > lo else lo)
+                tn.append(lo)
+            if alpha == amax and block >= 0:  # land exactly on the blocking constraint
+                if block == n:
+                    tn[n - 1] = T
+                else:
+                    tn[block] = tn[block - 1] if block > 0 else 0.0
+            rn = pr.residual(tn)
+            fn = pr.cost(rn)
+            if fn <= f + _ARMIJO * 2.0 * alpha * slope:
+                break
+            alpha *= 0.5
+        else:
+            stalled = True
+            continue
+        if alpha == amax and block >= 0:
+            act[block] = True
+            groups = _free_groups(act)
+        t, r, f = tn, rn, fn
+    return t, r, f
 
 
-def _initial_switches(edges: np.ndarray, u: np.ndarray, fl: float, fu: float, n: int) -> np.ndarray:
-    """Switching times of the coarse control (crossings of the mid value), ``f_o(0) = f_low`` convention."""
-    mid = 0.5 * (fl + fu)
-    high = u > mid
-    times = []
-    if high[0]:
-        times.append(0.0)
-    for j in np.nonzero(high[1:] != high[:-1])[0]:
-        # interpolate where the control crosses mid between the centres of intervals j and j+1
-        c0, c1 = 0.5 * (edges[j] + edges[j + 1]), 0.5 * (edges[j + 1] + edges[j + 2])
-        w = (mid - u[j]) / (u[j + 1] - u[j])
-        times.append(c0 + w * (c1 - c0))
-    out = np.array(times[:n], dtype=np.float64)
-    return np.concatenate([out, np.full(n - out.size, edges[-1])])
+def _sign_changes(pr: _Problem, lam: list[float]) -> list[float]:
+    """Switching times of ``u*(lam)``: ``f_low`` where ``s = lam^T g > 0``, ``f_high`` where ``s <= 0``.
 
-
-def _polish(t0: np.ndarray, x: np.ndarray, xt: np.ndarray, gam: np.ndarray, phi0: float, omega: float,
-            T: float, m: float, fl: float, fu: float) -> np.ndarray:
-    """Gauss-Newton (scipy ``least_squares``, trust region) on the switching times, exact gradient.
-
-    Padding switches (at ``T``) are held first; then the first of them is
-    released, bounded below by the last real switch (a short final segment
-    may pay: the velocity rows of the gradient do not vanish at ``T``).
+    In the ``f_o(0) = f_low`` convention (a switch at 0 if ``s(0) <= 0``).  Sign changes are bracketed on the
+    grid and refined by Newton; a grid interval where ``s`` turns back towards zero (``ds/dt`` changes sign)
+    is searched for a pair of zeros at its extremum.
     """
-    from scipy.optimize import least_squares
+    s, ds = pr.switching_on_grid(lam)
+    pos = s > 0.0
+    h = pr.step
+    out = [] if pos[0] else [0.0]
+    sl = s.tolist()
+    brackets = [(j * h, (j + 1) * h, sl[j], sl[j + 1]) for j in np.flatnonzero(pos[1:] != pos[:-1]).tolist()]
+    for j in np.flatnonzero(ds[:-1] * ds[1:] < 0.0).tolist():
+        da, db = float(ds[j]), float(ds[j + 1])
+        if (sl[j] > 0.0) != (sl[j + 1] > 0.0) or (da < 0.0) != (sl[j] > 0.0):
+            continue  # a sign change (bracketed already), or s turns away from zero
+        a, b = j * h, (j + 1) * h
+        te = a
+        for _ in range(2 * _ROOT_STEPS):  # extremum: regula falsi on ds/dt, which changes sign on [a, b]
+            te = a + (b - a) * da / (da - db)
+            dt = pr.switching(lam, te)[1]
+            if (dt < 0.0) == (da < 0.0):
+                a, da = te, dt
+            else:
+                b, db = te, dt
+        val = pr.switching(lam, te)[0]
+        if (val > 0.0) != (sl[j] > 0.0):
+            brackets += [(j * h, te, sl[j], val), (te, (j + 1) * h, val, sl[j + 1])]
+    roots = []
+    for a, b, sa, sb in brackets:
+        t = a + (b - a) * sa / (sa - sb)
+        for _ in range(_ROOT_STEPS):
+            val, der = pr.switching(lam, t)
+            if der == 0.0:
+                break
+            tn = t - val / der
+            if not a <= tn <= b:
+                break
+            t = tn
+        roots.append(t)
+    return out + sorted(roots)
 
-    t0 = np.sort(np.clip(t0, 0.0, T))
-    sq = np.sqrt(gam)
-    sign = np.where(np.arange(t0.size) % 2 == 0, fl - fu, fu - fl)  # d X(T) / d t_i = sign_i g(t_i)
 
-    def solve(start: np.ndarray, move: np.ndarray, lower: np.ndarray) -> np.ndarray:
-        if not np.any(move):
-            return start
+def _duality_gap(pr: _Problem, r: list[float]) -> tuple[float, list[float]]:
+    """Bound of ``J/2 - min J/2`` at a schedule with residual ``r``, and the switching times of ``u*(lam)``.
 
-        def full(v: np.ndarray) -> np.ndarray:
-            t = start.copy()
-            t[move] = v
-            return t
+    With ``lam = Gamma r`` the dual function is ``D(lam) = -lam^T Gamma^-1 lam / 2 + lam^T r*`` where ``r*``
+    is the residual of ``u*(lam)``, the minimiser of ``int s u``; so ``J/2 - D(lam) = lam^T (r - r*) =
+    (f_high - f_low) int |s|`` over where the schedule disagrees with ``u*(lam)``, zero exactly at the
+    optimum, and approximate zeros of ``s`` only make it larger (``u*`` minimises ``int s u``).
+    """
+    lam = [pr.gam[k] * r[k] for k in range(4)]
+    times = _sign_changes(pr, lam)
+    rs = pr.residual(times)
+    return sum(lam[k] * (r[k] - rs[k]) for k in range(4)), times
 
-        def res(v: np.ndarray) -> np.ndarray:
-            return sq * (_terminal(x, full(v), phi0, omega, T, m, fl, fu) - xt)
 
-        def jac(v: np.ndarray) -> np.ndarray:
-            return sq[:, None] * (sign[move][:, None] * _kernel(v, phi0, omega, T, m)).T
+def _fit(times: list[float], n: int, T: float) -> list[float]:
+    """The first ``n`` of ``times``, padded with switches at ``T`` (which change nothing)."""
+    return list(times[:n]) + [T] * (n - len(times))
 
-        v0 = np.clip(start[move], lower[move], T)
-        sol = least_squares(res, v0, jac=jac, bounds=(lower[move], np.full(v0.size, T)), method="trf",
-                            xtol=_POLISH_XTOL, ftol=_POLISH_XTOL, gtol=_POLISH_XTOL, max_nfev=_MAX_POLISH)
-        return np.sort(full(sol.x))
 
-    def cost(t: np.ndarray) -> float:
-        r = _terminal(x, t, phi0, omega, T, m, fl, fu) - xt
-        return float(r @ (gam * r))
+def _l2_switches(pr: _Problem) -> list[float]:
+    """Sign changes of the minimum-norm ``f_o - mid`` that reaches the target, ignoring the bounds.
 
-    zero = np.zeros(t0.size)
-    real = t0 < T
-    best = solve(t0, real, zero)
-    pad = np.nonzero(~real)[0]
-    if pad.size:
-        start = best.copy()
-        move = real.copy()
-        move[pad[0]] = True
-        lower = zero.copy()
-        lower[pad[0]] = float(best[real].max()) if np.any(real) else 0.0
-        start[pad[0]] = T - 1e-9 * T
-        other = solve(start, move, lower)
-        if cost(other) < cost(best):
-            best = other
-    return best
+    That ``f_o`` is ``mid - lam^T g`` with ``W lam = r(mid)`` (``W = int g g^T``, trapezoidal on the grid,
+    with a ridge for ``omega = 0`` where ``g`` spans only two functions): the limit of the regularised
+    problem for a large regulariser, whose switching structure it shares in most cases.
+    """
+    trig = pr.trig
+    ends = trig[:, ::trig.shape[1] - 1]  # trapezoidal rule: weight h, h/2 at both ends
+    raw = (pr.step / (pr.m * pr.m) * (trig @ trig.T - 0.5 * (ends @ ends.T))).tolist()
+    perm, sign = (0, 2, 1, 3), (-1.0, -1.0, 1.0, 1.0)  # g = sign * trig[perm] / m
+    gram = [[sign[a] * sign[b] * raw[perm[a]][perm[b]] for b in range(4)] for a in range(4)]
+    ridge = _RIDGE * sum(gram[a][a] for a in range(4)) + 1e-300
+    for a in range(4):
+        gram[a][a] += ridge
+    mid = 0.5 * (pr.fl + pr.fu)
+    lam = _ldl_solve(gram, [pr.c[k] + mid * pr.ft[k] for k in range(4)])
+    return _sign_changes(pr, lam) if lam is not None else []
 
 
 def solve_switching_times(
@@ -280,6 +551,7 @@ def solve_switching_times(
     f_high: float,
     weights: object = (1.0, 1.0, 1.0, 1.0),
     n_switches: int = 4,
+    warm_start: object = None,
 ) -> ThrustSchedule:
     """Optimal bang-bang ``f_o`` in ``[f_low, f_high]`` minimising ``J_ocp`` at ``horizon`` (Section IV).
 
@@ -300,6 +572,10 @@ def solve_switching_times(
         Diagonal of ``Gamma``, all > 0.
     n_switches : int
         ``m``, the number of switching times (the paper's 4).
+    warm_start : (n_switches,) s, optional
+        Switching times to start from, in this problem's time frame (e.g. the previous control cycle's
+        ``switch_times`` minus the elapsed time; values outside ``[0, horizon]`` are clipped).  Only
+        speed depends on it: the result is certified, or the cold starts follow.
 
     Returns
     -------
@@ -307,13 +583,15 @@ def solve_switching_times(
 
     Notes
     -----
-    Two stages.  (1) The convex problem discretised on
-    :data:`_COARSE_INTERVALS` intervals, with a small regulariser that makes
-    its optimum unique also where the target is reachable exactly, solved by
-    Newton's method on its 4-dimensional dual: this reveals the switching
-    structure (the costate is linear in time, so the optimum is bang-bang).
-    (2) The switching times are polished by Gauss-Newton on the closed-form
-    terminal state and its exact gradient.
+    Each start is polished by an active-set Newton method on the switching times (:func:`_polish`), and
+    the result is certified by the duality gap of the convex problem over all admissible ``f_o``
+    (:func:`_duality_gap`): with ``lam = Gamma (X(T) - X_T)``, a schedule whose switches are the sign
+    changes of ``s = lam^T g`` is the global optimum.  Accepted: a relative gap below
+    :data:`_GAP_RTOL` or a cost below :data:`_ZERO_COST` of the problem's scale (exactly reachable target).
+    The starts, until one is accepted: ``warm_start``; the sign changes of the minimum-norm control
+    (:func:`_l2_switches`); up to :data:`_MAX_ROUNDS` times the sign changes of ``s`` at the last
+    polished schedule; evenly spread switches (with and without ``f_o(0) = f_high``).  Without an
+    accepted start the best schedule found is returned.
     """
     x = as_finite_array(x0, "x0", (4,))
     xt = as_finite_array(x_target, "x_target", (4,))
@@ -329,29 +607,37 @@ def solve_switching_times(
         raise InvalidInputError(f"weights must be > 0, got {gam.tolist()}")
     if isinstance(n_switches, bool) or not isinstance(n_switches, int) or n_switches < 1:
         raise InvalidInputError(f"n_switches must be an integer >= 1, got {n_switches!r}")
-    c = _free(x, T) - xt
-    edges, u, coarse_cost = _coarse(c, gam, phi0, omega, T, m, fl, fu)
+    n = n_switches
+    warm = None if warm_start is None else [float(v) for v in as_finite_array(warm_start, "warm_start", (n,))]
+    pr = _Problem(x, xt, phi0, omega, T, m, fl, fu, gam)
+    best: tuple[float, list[float], list[float]] | None = None
 
-    def cost_of(t: np.ndarray) -> float:
-        r = _terminal(x, t, phi0, omega, T, m, fl, fu) - xt
-        return float(r @ (gam * r))
+    def certified(start: list[float]) -> tuple[bool, list[float]]:
+        """Polish ``start``, keep the best; whether it is certified, and the next start."""
+        nonlocal best
+        times, r, cost = _polish(pr, start)
+        if best is None or cost < best[0]:
+            best = (cost, times, r)
+        if cost <= pr.zero_cost:
+            return True, times
+        gap, nxt = _duality_gap(pr, r)
+        return 2.0 * gap <= _GAP_RTOL * cost, _fit(nxt, n, T)
 
-    starts = [_initial_switches(edges, u, fl, fu, n_switches)]
-    # Where the coarse optimum is not bang-bang (the target is reachable exactly, zero cost), the
-    # mid-value crossings are a poor start: spread starts, with and without f_o(0) = f_high.
-    starts += [T * np.concatenate([[0.0] * k, np.linspace(0.1, 0.9, n_switches - k)]) for k in (0, 1)]
-    starts += [T * np.linspace(0.2, 0.8, n_switches), T * np.concatenate([[0.0], np.linspace(0.15, 0.85,
-                                                                                         n_switches - 1)])]
-    best, best_cost = None, math.inf
-    for start in starts:
-        times = _polish(start, x, xt, gam, phi0, omega, T, m, fl, fu)
-        cost = cost_of(times)
-        if cost < best_cost:
-            best, best_cost = times, cost
-        if best_cost <= coarse_cost:  # at least as good as the discretised optimum: done
-            break
+    def rounds(start: list[float]) -> bool:
+        for _ in range(_MAX_ROUNDS):
+            done, nxt = certified(start)
+            if done or nxt == start:
+                return done
+            start = nxt
+        return False
+
+    if not (warm is not None and rounds(warm)) and not rounds(_fit(_l2_switches(pr), n, T)):
+        spread = [np.linspace(0.1, 0.9, n), np.concatenate([[0.0], np.linspace(0.1, 0.9, n - 1)]),
+                  np.linspace(0.2, 0.8, n), np.concatenate([[0.0], np.linspace(0.15, 0.85, n - 1)])]
+        for start in spread:
+            if certified([T * float(v) for v in start])[0]:
+                break
     assert best is not None
-    terminal = _terminal(x, best, phi0, omega, T, m, fl, fu)
-    r = terminal - xt
-    return ThrustSchedule(switch_times=best, cost=float(r @ (gam * r)), terminal=terminal, f_low=fl,
+    cost, times, r = best
+    return ThrustSchedule(switch_times=np.array(times), cost=cost, terminal=xt + np.array(r), f_low=fl,
                           f_high=fu, horizon=T)
