@@ -9,6 +9,10 @@ The reference optimises the 4 switching times with SLSQP, the cost evaluated by 
 of the transformed dynamics (scipy solve_ivp), from the paper's initial guess (evenly spaced switches),
 as Section IV describes.  Prints, from one run: median and p99 time of each, their ratio (goal >= 20x),
 and how often lodwlib's cost is worse (goal: never), beside one 3-DoF ruckig calculation.
+
+The timing also re-solves each timed problem one control period (1/30 s) later, as the receding-horizon
+regulator does: the state propagated under the schedule plus noise, ``phi0`` advanced, the same terminal
+time and target, warm-started from the shifted switches; its cost is checked against a cold solve.
 """
 
 from __future__ import annotations
@@ -22,7 +26,11 @@ from scipy.optimize import minimize
 
 from lodwlib import _ruckig, terminal_state
 from lodwlib.config import VehicleLimits
-from lodwlib.thrust import _free, solve_switching_times
+from lodwlib.thrust import ThrustSchedule, _free, solve_switching_times, terminal_transformed_state
+
+#: Control period of the regulator (s), and the noise on the re-measured transformed state.
+PERIOD = 1.0 / 30.0
+STATE_NOISE = 2e-3
 
 
 def problem(rng: np.random.Generator) -> dict:
@@ -32,6 +40,15 @@ def problem(rng: np.random.Generator) -> dict:
     return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
                 omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
                 weights=rng.uniform(0.5, 2.0, 4))
+
+
+def next_cycle(p: dict, s: ThrustSchedule, rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+    """The problem one control period later, and the switches of ``s`` in its time frame."""
+    dt = min(PERIOD, p["horizon"] / 4)
+    x1 = terminal_transformed_state(p["x0"], np.minimum(s.switch_times, dt), p["phi0"], p["omega"], dt, p["mass"],
+                                    p["f_low"], p["f_high"])
+    q = dict(p, x0=x1 + rng.normal(0, STATE_NOISE, 4), phi0=p["phi0"] + p["omega"] * dt, horizon=p["horizon"] - dt)
+    return q, s.switch_times - dt
 
 
 def reference(p: dict) -> tuple[np.ndarray, float]:
@@ -85,12 +102,17 @@ def main() -> None:
             worse += 1
         elif s.cost < rc * (1 - 1e-6) - 1e-20:
             better += 1
-    times = []
+    times, warm_times, warm_worse = [], [], 0
     for _ in range(a.timing):
         p = problem(rng)
         t0 = time.perf_counter()
-        solve_switching_times(**p)
+        s = solve_switching_times(**p)
         times.append(time.perf_counter() - t0)
+        q, shifted = next_cycle(p, s, rng)
+        t0 = time.perf_counter()
+        w = solve_switching_times(**q, warm_start=shifted)
+        warm_times.append(time.perf_counter() - t0)
+        warm_worse += w.cost > solve_switching_times(**q).cost * (1 + 1e-6) + 1e-20
     lim = VehicleLimits()
     x0 = np.zeros(9)
     xt = terminal_state([0.0, 2.0, 1.2], [0.0, 3.0, 0.0], 1.2)
@@ -107,8 +129,10 @@ def main() -> None:
           f"{np.median(ref_t) / np.median(ours_t):.1f}x (goal >= 20x)")
     print(f"cost: lodwlib worse in {worse}, better in {better}, equal (1e-6) in {a.compare - worse - better} "
           f"of {a.compare} (goal: never worse)")
-    print(f"lodwlib over {a.timing} problems: p50 {np.median(times) * ms:.2f} ms, p99 "
+    print(f"lodwlib over {a.timing} problems, cold: p50 {np.median(times) * ms:.2f} ms, p99 "
           f"{np.percentile(times, 99) * ms:.2f} ms (goal p99 <= 1 ms)")
+    print(f"lodwlib warm-started, next control cycle: p50 {np.median(warm_times) * ms:.2f} ms, p99 "
+          f"{np.percentile(warm_times, 99) * ms:.2f} ms; cost worse than a cold solve in {warm_worse} of {a.timing}")
     print(f"one 3-DoF ruckig calculation (same run): median {np.median(rt) * 1e6:.1f} us")
 
 

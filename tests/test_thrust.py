@@ -8,13 +8,17 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import lsq_linear
 
 from lodwlib import InvalidInputError
-from lodwlib.thrust import ThrustSchedule, _free, _kernel_integrals, solve_switching_times, terminal_transformed_state
+from lodwlib.thrust import (_GAP_RTOL, ThrustSchedule, _duality_gap, _free, _kernel_integrals, _Problem,
+                            solve_switching_times, terminal_transformed_state)
 
 #: Relative optimality tolerance of the issue, and the floor below which two costs are both zero (rounding).
 REL_TOL = 1e-6
 ZERO_COST = 1e-20
 #: Intervals of the discretised reference problem.
 REF_INTERVALS = 400
+#: Control period of the receding-horizon regulator (s), and the noise on the re-measured state.
+PERIOD = 1.0 / 30.0
+STATE_NOISE = 2e-3
 
 
 def _problem(rng: np.random.Generator) -> dict:
@@ -87,6 +91,58 @@ def test_global_optimality_and_terminal(full) -> None:
         assert sch.switch_times[-1] <= p["horizon"] and sch.switch_times.size == 4
         np.testing.assert_allclose(sch.terminal, _integrate(p, sch.switch_times), rtol=0, atol=1e-6)
     assert zero_cost > 0  # the generator does produce exactly reachable targets (the non-unique case)
+
+
+def _next_cycle(p: dict, sch: ThrustSchedule, rng: np.random.Generator) -> tuple[dict, np.ndarray]:
+    """The problem one control period later (same terminal time and target), and the shifted schedule.
+
+    The state is propagated under ``sch`` and perturbed; ``phi0`` advances by ``omega`` times the period.
+    """
+    dt = min(PERIOD, p["horizon"] / 4)
+    x1 = terminal_transformed_state(p["x0"], np.minimum(sch.switch_times, dt), p["phi0"], p["omega"], dt, p["mass"],
+                                    p["f_low"], p["f_high"])
+    q = dict(p, x0=x1 + rng.normal(0, STATE_NOISE, 4), phi0=p["phi0"] + p["omega"] * dt, horizon=p["horizon"] - dt)
+    return q, sch.switch_times - dt
+
+
+def test_warm_start_globally_optimal(full) -> None:
+    """Warm-started from the previous cycle's (shifted) switches, or from a poor guess: still the global optimum."""
+    rng = np.random.default_rng(2)
+    n = 100 if full else 15
+    for _ in range(n):
+        p = _problem(rng)
+        q, shifted = _next_cycle(p, solve_switching_times(**p), rng)
+        ref = _reference_cost(q)
+        for warm in (shifted, rng.uniform(-0.1, 0.5, 4)):
+            sch = solve_switching_times(**q, warm_start=warm)
+            assert sch.cost <= ref * (1 + REL_TOL) + ZERO_COST, (sch.cost, ref, warm)
+            assert np.all(np.diff(sch.switch_times) >= 0) and 0 <= sch.switch_times[0]
+            assert sch.switch_times[-1] <= q["horizon"]
+            np.testing.assert_allclose(sch.terminal, _integrate(q, sch.switch_times), rtol=0, atol=1e-6)
+
+
+def test_duality_gap_certifies_the_optimum_only() -> None:
+    """The gap is ~0 at the solution; at a perturbed schedule it is positive and bounds the excess cost."""
+    rng = np.random.default_rng(4)
+    checked = 0
+    while checked < 20:
+        p = _problem(rng)
+        sch = solve_switching_times(**p)
+        if sch.cost < 1e-12:  # exactly reachable: certified by its zero cost instead
+            continue
+        pr = _Problem(p["x0"], p["x_target"], p["phi0"], p["omega"], p["horizon"], p["mass"], p["f_low"],
+                      p["f_high"], p["weights"])
+        gap, _ = _duality_gap(pr, list(sch.terminal - p["x_target"]))
+        assert 2 * gap <= _GAP_RTOL * sch.cost
+        moved = np.sort(np.clip(sch.switch_times + rng.normal(0, 0.05 * p["horizon"], 4), 0, p["horizon"]))
+        r = pr.residual(list(moved))
+        cost = pr.cost(r)
+        if cost <= sch.cost * (1 + 1e-6):  # the perturbation missed (e.g. only switches at the horizon)
+            continue
+        checked += 1
+        gap, _ = _duality_gap(pr, r)
+        assert cost - sch.cost <= 2 * gap * (1 + 1e-9)  # weak duality
+        assert 2 * gap > _GAP_RTOL * cost  # rejected
 
 
 def test_unconstrained_reachable_target_reaches_it() -> None:
