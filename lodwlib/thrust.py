@@ -574,8 +574,9 @@ def solve_switching_times(
         ``m``, the number of switching times (the paper's 4).
     warm_start : (n_switches,) s, optional
         Switching times to start from, in this problem's time frame (e.g. the previous control cycle's
-        ``switch_times`` minus the elapsed time; values outside ``[0, horizon]`` are clipped).  Only
-        speed depends on it: the result is certified, or the cold starts follow.
+        ``switch_times`` minus the elapsed time; sorted, and clipped to ``[0, horizon]``).  When its
+        polished result is not certified the cold starts follow, so a poor warm start costs time, not
+        optimality.
 
     Returns
     -------

@@ -168,7 +168,8 @@ def test_schedule_value_and_average() -> None:
 @pytest.mark.parametrize(
     "change, match",
     [({"horizon": 0.0}, "horizon"), ({"f_low": 5.0}, "f_low"), ({"weights": (1, 0, 1, 1)}, "weights"),
-     ({"x0": [0, 0, np.nan, 0]}, "x0"), ({"n_switches": 0}, "n_switches"), ({"mass": -1.0}, "mass")],
+     ({"x0": [0, 0, np.nan, 0]}, "x0"), ({"n_switches": 0}, "n_switches"), ({"mass": -1.0}, "mass"),
+     ({"warm_start": [0.1, 0.2]}, "warm_start"), ({"warm_start": [0.1, np.inf, 0.2, 0.3]}, "warm_start")],
 )
 def test_bad_inputs(change, match) -> None:
     p = dict(x0=np.zeros(4), x_target=np.zeros(4), phi0=0.2, omega=2.0, horizon=0.3, mass=1.0, f_low=-1.0,
