@@ -406,7 +406,7 @@ def _polish(pr: _Problem, start: list[float]) -> tuple[list[float], list[float],
         grad = [full[i] for i, _ in groups]  # a group of odd size moves like its first switch
         if not stalled and groups and max(abs(v) for v in grad) > _GRAD_TOL * gscale:
             step = _newton_step(grad, [dfull[i] for i, _ in groups], [wfull[i] for i, _ in groups], pr.gam)
-            slope = sum(g * v for g, v in zip(grad, step))
+            slope = sum(g * v for g, v in zip(grad, step, strict=True))
             stalled = -slope <= _DECREMENT_TOL * f or max(abs(v) for v in step) <= _STEP_TOL * T
         if stalled or not groups or max(abs(v) for v in grad) <= _GRAD_TOL * gscale:
             stalled = False  # the free switches have converged: check the multipliers
@@ -417,7 +417,7 @@ def _polish(pr: _Problem, start: list[float]) -> tuple[list[float], list[float],
                 continue
             break
         d = [0.0] * n
-        for (i, j), v in zip(groups, step):
+        for (i, j), v in zip(groups, step, strict=True):
             for k in range(i, j + 1):
                 d[k] = v
         amax, block = 1.0, -1

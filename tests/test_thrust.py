@@ -8,8 +8,16 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import lsq_linear
 
 from lodwlib import InvalidInputError
-from lodwlib.thrust import (_GAP_RTOL, ThrustSchedule, _duality_gap, _free, _kernel_integrals, _Problem,
-                            solve_switching_times, terminal_transformed_state)
+from lodwlib.thrust import (
+    _GAP_RTOL,
+    ThrustSchedule,
+    _duality_gap,
+    _free,
+    _kernel_integrals,
+    _Problem,
+    solve_switching_times,
+    terminal_transformed_state,
+)
 
 #: Relative optimality tolerance of the issue, and the floor below which two costs are both zero (rounding).
 REL_TOL = 1e-6
