@@ -43,12 +43,14 @@ _STEP_TOL = 1e-12
 _DECREMENT_TOL = 1e-12
 #: A constraint is released when its KKT multiplier is below minus this times the gradient's bound.
 _KKT_TOL = 1e-10
-#: Ridge (relative to the mean diagonal) where the Newton matrix is not positive definite.
+#: Ridge, relative to the mean diagonal: on the Gauss-Newton matrix where the Newton matrix is not positive
+#: definite, and on the Gram matrix of the minimum-norm start (singular for omega = 0).
 _RIDGE = 1e-12
 #: Sufficient decrease (Armijo) and the most halvings of the backtracking line search.
 _ARMIJO = 1e-4
 _MAX_HALVINGS = 12
-#: Newton steps that refine each zero (and extremum) of the switching function from its grid bracket.
+#: Newton steps refining each zero of the switching function from its grid bracket (twice as many
+#: regula falsi steps locate an extremum).
 _ROOT_STEPS = 3
 #: Accepted relative duality gap: then J - min J <= 2 gap <= _GAP_RTOL J.
 _GAP_RTOL = 1e-8
@@ -524,15 +526,17 @@ def _l2_switches(pr: _Problem) -> list[float]:
     """Sign changes of the minimum-norm ``f_o - mid`` that reaches the target, ignoring the bounds.
 
     That ``f_o`` is ``mid - lam^T g`` with ``W lam = r(mid)`` (``W = int g g^T``, trapezoidal on the grid,
-    with a ridge for ``omega = 0`` where ``g`` spans only two functions): the limit of the regularised
-    problem for a large regulariser, whose switching structure it shares in most cases.
+    with a ridge for ``omega = 0`` where ``g`` spans only two functions), the limit of the problem
+    regularised by ``eps/2 int (f_o - mid)^2`` for a large ``eps``.  A cheap start: from it, nearly all
+    problems are certified after one polish (``docs/thrust-notes.md``).  Empty if ``W`` is singular
+    despite the ridge.
     """
     trig = pr.trig
     ends = trig[:, ::trig.shape[1] - 1]  # trapezoidal rule: weight h, h/2 at both ends
     raw = (pr.step / (pr.m * pr.m) * (trig @ trig.T - 0.5 * (ends @ ends.T))).tolist()
     perm, sign = (0, 2, 1, 3), (-1.0, -1.0, 1.0, 1.0)  # g = sign * trig[perm] / m
     gram = [[sign[a] * sign[b] * raw[perm[a]][perm[b]] for b in range(4)] for a in range(4)]
-    ridge = _RIDGE * sum(gram[a][a] for a in range(4)) + 1e-300
+    ridge = _RIDGE * sum(gram[a][a] for a in range(4)) / 4 + 1e-300
     for a in range(4):
         gram[a][a] += ridge
     mid = 0.5 * (pr.fl + pr.fu)
