@@ -24,11 +24,11 @@ import math
 import time
 
 import numpy as np
+from _bench import ruckig_reference_us
+from bench_thrust import problem
 
-from lodwlib import GRAVITY, Library, ThrustRegulator, _ruckig, solve_switching_times, terminal_state
-from lodwlib.config import VehicleLimits
+from lodwlib import GRAVITY, Library, ThrustRegulator, solve_switching_times
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
-from lodwlib.thrust import _free
 
 RATE = 30.0
 INCLINATION = math.radians(70.0)
@@ -76,15 +76,6 @@ def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulat
     return warm, cold, calls, statuses, reg
 
 
-def thrust_problem_random(rng: np.random.Generator) -> dict:
-    m = rng.uniform(0.5, 2.0)
-    T = rng.uniform(0.05, 0.4)
-    x0 = rng.normal(0, 1, 4)
-    return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
-                omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
-                weights=rng.uniform(0.5, 2.0, 4))
-
-
 def pct(a: list, q: float) -> float:
     return float(np.percentile(a, q)) * 1e3
 
@@ -101,15 +92,7 @@ def main() -> None:
     rng = np.random.default_rng(7)
     # time_budget=None: the timing is of the full FindTime, not cut short by the wall-clock budget
     settings = PlannerSettings(time_budget=None)
-    lim = VehicleLimits()
-    x0 = np.zeros(9)
-    xt = terminal_state([0.0, 2.0, 1.2], [0.0, 3.0, 0.0], 1.2)
-    rt = []
-    for _ in range(2000):
-        t0 = time.perf_counter()
-        _ruckig.plan(x0, xt, lim)
-        rt.append(time.perf_counter() - t0)
-    ruck = float(np.median(rt)) * 1e3
+    ruck = ruckig_reference_us() * 1e-3  # ms
     print(f"# bench_planner ({a.steps} warm steps per method, {a.thrust} thrust solves)")
     print(f"one 3-DoF ruckig calculation (same run): median {ruck * 1e3:.1f} us")
     regulator = ThrustRegulator(1.0, -0.3 * GRAVITY, 0.3 * GRAVITY, scan=lib.spec.scan)
@@ -137,7 +120,7 @@ def main() -> None:
           f"{pct(reg_times, 50):.2f} ms, p99 {pct(reg_times, 99):.2f} ms")
     times = []
     for _ in range(a.thrust):
-        p = thrust_problem_random(rng)
+        p = problem(rng)
         t0 = time.perf_counter()
         solve_switching_times(**p)
         times.append(time.perf_counter() - t0)

@@ -21,11 +21,10 @@ import argparse
 import time
 
 import numpy as np
+from _bench import ruckig_reference_us
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
-from lodwlib import _ruckig, terminal_state
-from lodwlib.config import VehicleLimits
 from lodwlib.thrust import ThrustSchedule, _free, solve_switching_times, terminal_transformed_state
 
 #: Control period of the regulator (s), and the noise on the re-measured transformed state.
@@ -113,14 +112,7 @@ def main() -> None:
         w = solve_switching_times(**q, warm_start=shifted)
         warm_times.append(time.perf_counter() - t0)
         warm_worse += w.cost > solve_switching_times(**q).cost * (1 + 1e-6) + 1e-20
-    lim = VehicleLimits()
-    x0 = np.zeros(9)
-    xt = terminal_state([0.0, 2.0, 1.2], [0.0, 3.0, 0.0], 1.2)
-    rt = []
-    for _ in range(500):
-        t0 = time.perf_counter()
-        _ruckig.plan(x0, xt, lim)
-        rt.append(time.perf_counter() - t0)
+    ruck = ruckig_reference_us()
     ms = 1e3
     print(f"# bench_thrust: {a.compare} problems compared, {a.timing} timed")
     print(f"reference (SLSQP + solve_ivp): median {np.median(ref_t) * ms:.1f} ms, "
@@ -133,7 +125,7 @@ def main() -> None:
           f"{np.percentile(times, 99) * ms:.2f} ms (goal p99 <= 1 ms)")
     print(f"lodwlib warm-started, next control cycle: p50 {np.median(warm_times) * ms:.2f} ms, p99 "
           f"{np.percentile(warm_times, 99) * ms:.2f} ms; cost worse than a cold solve in {warm_worse} of {a.timing}")
-    print(f"one 3-DoF ruckig calculation (same run): median {np.median(rt) * 1e6:.1f} us")
+    print(f"one 3-DoF ruckig calculation (same run): median {ruck:.1f} us")
 
 
 if __name__ == "__main__":
