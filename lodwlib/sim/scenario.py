@@ -1,0 +1,144 @@
+"""The simulated scenario (paper Section V.A), frozen so that no method is tuned against it.
+
+Every number is a documented field of :class:`Scenario`, identical for all
+methods.  The success box is the paper's (:data:`SUCCESS_BOX`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .._validation import as_finite_float, as_positive_float
+from ..config import _Settings
+from ..errors import InvalidInputError
+
+__all__ = ["METHODS", "METHOD_ALIASES", "PLANTS", "SUCCESS_BOX", "Scenario", "resolve_method"]
+
+#: Methods: planner + thrust stage.  ``oracle`` is OW+TR told the true current surface state.
+METHODS = ("ow+tr", "ow+at", "te+at", "te+tr", "oracle")
+#: The paper's labels.
+METHOD_ALIASES = {"ow": "ow+at", "te": "te+at"}
+#: Plants the simulation can drive.
+PLANTS = ("sagittal", "rotorpy")
+#: Success at impact, as the paper (Section V): contact point along ``Y_s`` (m), tangential and
+#: normal relative velocity (m/s, along ``Y_s`` and ``Z_s``), roll error (rad).
+SUCCESS_BOX = {
+    "p_ry": (-0.15, 0.15),
+    "v_r_tau": (-1.0, 2.2),
+    "v_rn": (-2.0, -0.5),
+    "phi_error": (-0.31, 0.31),
+}
+
+
+def resolve_method(name: str) -> str:
+    """A method name or alias -> the canonical name; :class:`InvalidInputError` otherwise."""
+    m = METHOD_ALIASES.get(name, name)
+    if m not in METHODS:
+        raise InvalidInputError(f"method must be one of {list(METHODS) + list(METHOD_ALIASES)}, got {name!r}")
+    return m
+
+
+@dataclass(frozen=True)
+class Scenario(_Settings):
+    """The simulated perching scenario; defaults are the paper's Section V.A.
+
+    Parameters
+    ----------
+    inclination_deg : deg
+        Surface inclination ``phi_s``.
+    surface_extent : m
+        Half length of the surface along ``Y_s`` (the window): contact beyond it misses.
+    height : m
+        Contact point above the ground.
+    speed : m/s
+        Nominal car speed along +Y (zero or negative allowed).
+    car_acceleration : m/s^2
+        The car accelerates from rest to its nominal speed at this rate.
+    vel_fluct_y, vel_fluct_z : m/s
+        Half-widths of the uniform velocity offsets drawn afresh every control period.
+    detect_noise : m
+        Half-width of the uniform detection noise in Y and Z.
+    kf_accel_std : m/s^2
+        White-acceleration process noise of the constant-velocity Kalman filter.
+    start_behind, start_above : m
+        Following mode: the quadrotor flies this far behind (-Y) and above the contact point.
+    start_speed_fraction : -
+        The manoeuvre starts when the car's speed first reaches this fraction of the nominal
+        speed (at once when ``|speed| < slow_speed``).
+    slow_speed : m/s
+    rate : Hz
+        Control and estimation rate.
+    substeps : -
+        Plant integration steps per control period (``rate * substeps >= 500`` Hz).
+    timeout : s
+        After the start of the manoeuvre.
+    wind : m/s
+        Mean wind speed (a headwind, along -Y) with gusts; 0 for none.
+    tracking_kp, tracking_kd : 1/s^2, 1/s
+        Position-velocity tracking gains (feedback plus the planned acceleration).
+    regulation_bound : -
+        ``f_o`` of thrust regulation in ``[-b, b] m g``.
+    """
+
+    inclination_deg: float = 70.0
+    surface_extent: float = 0.15
+    height: float = 1.2
+    speed: float = 3.0
+    car_acceleration: float = 1.5
+    vel_fluct_y: float = 0.3
+    vel_fluct_z: float = 0.1
+    detect_noise: float = 0.1
+    kf_accel_std: float = 1.5
+    start_behind: float = 10.0
+    start_above: float = 1.0
+    start_speed_fraction: float = 0.8
+    slow_speed: float = 0.5
+    rate: float = 30.0
+    substeps: int = 20
+    timeout: float = 10.0
+    wind: float = 0.0
+    tracking_kp: float = 16.0
+    tracking_kd: float = 8.0
+    regulation_bound: float = 0.3
+
+    _table: ClassVar[str] = "scenario"
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "inclination_deg", as_finite_float(self.inclination_deg, "inclination_deg", 0.0, 90.0))
+        s(self, "surface_extent", as_positive_float(self.surface_extent, "surface_extent", 10.0))
+        s(self, "height", as_finite_float(self.height, "height", 0.0, 100.0))
+        s(self, "speed", as_finite_float(self.speed, "speed", -30.0, 30.0))
+        s(self, "car_acceleration", as_positive_float(self.car_acceleration, "car_acceleration", 20.0))
+        for name in ("vel_fluct_y", "vel_fluct_z", "detect_noise", "wind"):
+            s(self, name, as_finite_float(getattr(self, name), name, 0.0, 50.0))
+        s(self, "kf_accel_std", as_positive_float(self.kf_accel_std, "kf_accel_std", 100.0))
+        s(self, "start_behind", as_positive_float(self.start_behind, "start_behind", 100.0))
+        s(self, "start_above", as_finite_float(self.start_above, "start_above", -10.0, 10.0))
+        s(self, "start_speed_fraction", as_finite_float(self.start_speed_fraction, "start_speed_fraction", 0.0, 1.0))
+        s(self, "slow_speed", as_finite_float(self.slow_speed, "slow_speed", 0.0, 30.0))
+        s(self, "rate", as_positive_float(self.rate, "rate", 1000.0))
+        n = self.substeps
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1 or self.rate * n < 500.0:
+            raise InvalidInputError(f"substeps must be an integer with rate * substeps >= 500 Hz, got {n!r}")
+        s(self, "timeout", as_positive_float(self.timeout, "timeout", 1000.0))
+        s(self, "tracking_kp", as_positive_float(self.tracking_kp, "tracking_kp", 1e4))
+        s(self, "tracking_kd", as_positive_float(self.tracking_kd, "tracking_kd", 1e3))
+        s(self, "regulation_bound", as_positive_float(self.regulation_bound, "regulation_bound", 1.0))
+
+    @property
+    def inclination(self) -> float:
+        """``phi_s`` (rad)."""
+        return math.radians(self.inclination_deg)
+
+    @property
+    def period(self) -> float:
+        """Control period (s)."""
+        return 1.0 / self.rate
+
+    @property
+    def dt(self) -> float:
+        """Integration step (s)."""
+        return 1.0 / (self.rate * self.substeps)
