@@ -307,3 +307,91 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
         if not as_json:
             click.echo(f"wrote {plot_out}")
     return 0
+
+
+@cli.command()
+@click.option("--method", type=str, default="ow+tr", show_default=True,
+              help="ow+tr, ow+at, te+at, te+tr, oracle (ow = ow+at, te = te+at).")
+@click.option("--trials", type=click.IntRange(min=1), default=100, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Study seed: trial i uses the same randomness for every method.")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes.")
+@click.option("--plant", type=click.Choice(["sagittal", "rotorpy"]), default="sagittal", show_default=True,
+              help="rotorpy needs the extra lodwlib[rotorpy].")
+@click.option("--inclination-deg", type=float, default=70.0, show_default=True)
+@click.option("--speed", type=float, default=3.0, show_default=True, help="Nominal car speed along +Y (m/s).")
+@click.option("--height", type=float, default=1.2, show_default=True, help="Contact point above the ground (m).")
+@click.option("--detect-noise", type=float, default=0.1, show_default=True,
+              help="Half-width of the uniform detection noise in Y and Z (m).")
+@click.option("--vel-fluct-y", type=float, default=0.3, show_default=True,
+              help="Half-width of the car's velocity fluctuation in Y (m/s).")
+@click.option("--vel-fluct-z", type=float, default=0.1, show_default=True,
+              help="Half-width of the car's velocity fluctuation in Z (m/s).")
+@click.option("--wind", type=float, default=0.0, show_default=True, help="Mean headwind with gusts (m/s).")
+@click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
+              help="Library file (default: the shipped library).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--plot", "plot_out", type=click.Path(dir_okay=False), default=None,
+              help="Draw trial 0 (path, surface over time, planned trajectories, LODWs).")
+@click.option("--log", "log_out", type=click.Path(dir_okay=False), default=None,
+              help="Write every trial's outcome and impact state to an HDF5 file.")
+@click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
+def sim(method: str, trials: int, seed: int, jobs: int, plant: str, inclination_deg: float, speed: float,
+        height: float, detect_noise: float, vel_fluct_y: float, vel_fluct_z: float, wind: float,
+        library: str | None, as_json: bool, plot_out: str | None, log_out: str | None,
+        progress: bool | None) -> None:
+    """Closed-loop perching trials (the paper's Section V scenario by default) and their statistics."""
+    from lodwlib import sim as S
+
+    m = S.resolve_method(method)
+    sc = S.Scenario(inclination_deg=_finite((inclination_deg,), "--inclination-deg")[0], speed=speed,
+                    height=height, detect_noise=detect_noise, vel_fluct_y=vel_fluct_y, vel_fluct_z=vel_fluct_z,
+                    wind=wind)
+    if plant == "rotorpy":
+        try:
+            import rotorpy  # noqa: F401
+        except ImportError as exc:
+            raise LodwError("plant 'rotorpy' needs RotorPy: pip install 'lodwlib[rotorpy]'") from exc
+    show = sys.stderr.isatty() if progress is None else progress
+    results = S.run_trials(m, sc, trials=trials, seed=seed, jobs=jobs, library=library, plant=plant, progress=show)
+    summary = S.summarize(results)
+    summary.update({"seed": seed, "plant": plant, "scenario": sc.to_dict()})
+    if log_out is not None:
+        from lodwlib.storage import write_table
+
+        imp = [r.impact or {} for r in results]
+        nan = float("nan")
+        write_table(log_out, {
+            "trial": np.array([r.seed for r in results]),
+            "success": np.array([r.success for r in results]),
+            "reason": np.array([r.reason for r in results], dtype=object),
+            "min_tf": np.array([r.min_tf for r in results]),
+            "min_dis": np.array([r.min_dis for r in results]),
+            **{k: np.array([i.get(k, nan) for i in imp]) for k in ("p_ry", "v_r_tau", "v_rn", "phi_error", "time")},
+        }, {"method": m, "seed": seed, "plant": plant, "lodwlib_version": lodwlib.__version__,
+            "scenario_json": json.dumps(sc.to_dict()), "summary_json": json.dumps(summary)})
+    if plot_out is not None:
+        from lodwlib.plotting import plot_trial
+
+        log = S.TrialLog()
+        lib = Library.open(library)
+        res0 = S.run_trial(m, sc, seed, 0, lib, plant=plant, log=log)
+        plot_trial(log, res0, sc.inclination, plot_out)
+    if as_json:
+        click.echo(json.dumps(summary))
+        return
+    lo, hi = summary["ci95"]
+
+    def f(v: float | None, fmt: str) -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    click.echo(f"sim {m} on {plant}: {summary['successes']}/{summary['trials']} successes "
+               f"({summary['success_rate']:.1%}, Wilson 95% [{lo:.2f}, {hi:.2f}])")
+    click.echo(f"avg min T_f {f(summary['avg_min_tf'], '.3f')} s, avg min Dis {f(summary['avg_min_dis'], '.3f')} m; "
+               f"at impact ({summary['touched']} trials): RMS p_ry {f(summary['rms_p_ry'], '.3f')} m, "
+               f"RMSE v_ry {f(summary['rmse_v_ry'], '.3f')} m/s, v_rz {f(summary['rmse_v_rz'], '.3f')} m/s")
+    for reason, n in summary["failures_by_reason"].items():
+        click.echo(f"  failed: {reason}: {n}")
+    for out in (log_out, plot_out):
+        if out is not None:
+            click.echo(f"wrote {out}")

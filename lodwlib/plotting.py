@@ -16,7 +16,7 @@ from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
 
-__all__ = ["plot_library", "plot_plan"]
+__all__ = ["plot_library", "plot_plan", "plot_trial"]
 
 #: Samples per chain segment when drawing the piecewise ruckig trajectory.
 _SAMPLES_PER_SEGMENT = 40
@@ -172,6 +172,58 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     axt.set_xlabel("t (s)")
     axt.legend(fontsize=7, loc="best")
     axt.set_title("velocity and thrust (grey: segment boundaries)")
+    fig.tight_layout()
+    try:
+        fig.savefig(os.fspath(out), dpi=110)
+    except (OSError, ValueError) as exc:
+        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
+    finally:
+        plt.close(fig)
+
+
+def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike[str]) -> None:
+    """Draw one simulated trial: the path in the Y-Z plane with the surface over time, the planned
+    trajectories and their LODWs (left), and the relative distance, roll and thrust over time (right).
+
+    Parameters
+    ----------
+    log : TrialLog
+        From :func:`lodwlib.sim.trial.run_trial` with ``log=``.
+    result : TrialResult
+    inclination : rad
+    out : path
+    """
+    plt = _pyplot()
+    t = np.asarray(log.t)
+    q = np.asarray(log.quad)
+    s = np.asarray(log.surface)
+    fig, (ax, axt) = plt.subplots(1, 2, figsize=(12, 4.6))
+    _, y_s = surface_frame(inclination)
+    for i in range(0, len(t), max(1, len(t) // 12)):
+        line = s[i] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
+        ax.plot(line[:, 1], line[:, 2], color="0.6", lw=2, alpha=0.5)
+    line = s[-1] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
+    ax.plot(line[:, 1], line[:, 2], color="0.1", lw=3, label="surface (last)")
+    for k, (_, traj, wps) in enumerate(log.plans[:: max(1, len(log.plans) // 8)]):
+        tt = np.linspace(traj.start_time, traj.end_time, 80)
+        p = traj.sample(tt)[0]
+        ax.plot(p[:, 1], p[:, 2], color="C1", lw=0.8, alpha=0.6, label="planned" if k == 0 else None)
+        ax.plot(wps[1:, 1], wps[1:, 2], "x", color="C3", ms=4, label="LODWs" if k == 0 else None)
+    ax.plot(q[:, 1], q[:, 2], color="C0", lw=1.6, label=f"flown: {result.reason}")
+    ax.set_xlabel("y (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"{result.method}, trial {result.seed}")
+    axt.plot(t, np.linalg.norm(q[:, 0:3] - s, axis=1), label="distance to contact point (m)")
+    axt.plot(t, np.degrees(np.asarray(log.roll)) / 10.0, label="roll / 10 (deg)")
+    axt.plot(t, np.asarray(log.thrust) / GRAVITY, label="thrust / g (kg)")
+    stages = np.asarray(log.status)
+    att = np.nonzero(stages == "attitude_stage")[0]
+    if att.size:
+        axt.axvspan(t[att[0]], t[-1], color="C2", alpha=0.15, label="attitude stage")
+    axt.set_xlabel("t (s)")
+    axt.legend(fontsize=7, loc="best")
     fig.tight_layout()
     try:
         fig.savefig(os.fspath(out), dpi=110)

@@ -52,6 +52,7 @@ __all__ = [
     "read_library",
     "write_checkpoint",
     "write_library",
+    "write_table",
 ]
 
 #: Value of the root attribute ``format``.
@@ -422,3 +423,25 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
             return {key: npz[key] for key in npz.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
         raise LibraryError(f"checkpoint {path!r} is unreadable: {exc}") from exc
+
+
+def write_table(path: str | os.PathLike[str], columns: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
+                group: str = "trials") -> None:
+    """Write a table of equal-length columns (numbers or strings) and attributes to an HDF5 file, atomically.
+
+    Used for simulation logs (``lodw sim --log``): one dataset per column under ``group``, the
+    attributes (JSON-able scalars and strings) on the root.
+    """
+    try:
+        with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+            g = f.create_group(group)
+            for name, col in columns.items():
+                arr = np.asarray(col)
+                if arr.dtype.kind in "OUS":
+                    g.create_dataset(name, data=np.asarray(arr, dtype=object), dtype=h5py.string_dtype())
+                else:
+                    g.create_dataset(name, data=arr)
+            for key, value in attrs.items():
+                f.attrs[key] = value
+    except OSError as exc:
+        raise LodwError(f"cannot write {os.fspath(path)!r}: {exc}") from exc

@@ -1,1 +1,35 @@
-"""Closed-loop perching simulation (issue 5): plants, estimation, control, trials and statistics."""
+"""Closed-loop perching simulation: plants, the car and its estimation, control, trials, statistics.
+
+``run_trials(method, Scenario(...), trials, seed, jobs)`` runs paired trials (trial ``i`` has the
+same car, noise and wind for every method); ``summarize`` gives the paper's metrics with a Wilson
+interval; ``mcnemar`` tests a paired difference.  See ``docs/simulation.md``.
+"""
+
+from __future__ import annotations
+
+from .plant import Plant, PlantState, SagittalParams, SagittalPlant
+from .runner import outcomes, run_trials
+from .scenario import METHOD_ALIASES, METHODS, PLANTS, SUCCESS_BOX, Scenario, resolve_method
+from .stats import mcnemar, summarize, wilson_interval
+from .trial import TrialLog, TrialResult, run_trial
+
+__all__ = [
+    "METHODS",
+    "METHOD_ALIASES",
+    "PLANTS",
+    "SUCCESS_BOX",
+    "Plant",
+    "PlantState",
+    "SagittalParams",
+    "SagittalPlant",
+    "Scenario",
+    "TrialLog",
+    "TrialResult",
+    "mcnemar",
+    "outcomes",
+    "resolve_method",
+    "run_trial",
+    "run_trials",
+    "summarize",
+    "wilson_interval",
+]

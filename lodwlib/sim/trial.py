@@ -24,6 +24,7 @@ interpolated between steps.  Success exactly as the paper (:data:`SUCCESS_BOX`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,13 +33,13 @@ import numpy as np
 from ..constants import GRAVITY
 from ..dynamics import surface_frame
 from ..library import Library
-from ..planner import PlannerSettings, PlanStatus, Planner, SurfacePrediction
+from ..planner import Planner, PlannerSettings, PlanStatus, SurfacePrediction
 from ..regulator import ThrustRegulator
 from .plant import Plant, PlantState, SagittalPlant
 from .scenario import SUCCESS_BOX, Scenario, resolve_method
 from .world import Car, ConstantVelocityKF, wind_at
 
-__all__ = ["TrialLog", "TrialResult", "make_plant", "run_trial"]
+__all__ = ["TrialLog", "TrialResult", "make_plant", "make_wind", "run_trial"]
 
 
 @dataclass(frozen=True)
@@ -104,6 +105,16 @@ def make_plant(name: str, rng: np.random.Generator) -> Plant:
     raise InvalidInputError(f"plant must be 'sagittal' or 'rotorpy', got {name!r}")
 
 
+def make_wind(plant: str, mean: float, seed: int) -> Callable[[float], np.ndarray]:
+    """The trial's wind of time: RotorPy's wind models on that plant, :func:`wind_at` gusts on the sagittal one."""
+    if plant == "rotorpy":
+        from .rotorpy_plant import rotorpy_wind
+
+        return rotorpy_wind(mean, seed)
+    phases = np.random.default_rng(seed).uniform(0.0, 2.0 * math.pi, 3)
+    return lambda t: wind_at(mean, t, phases)
+
+
 def _thrust_roll(a_cmd: np.ndarray, mass: float) -> tuple[float, float]:
     cy, cz = float(a_cmd[1]), float(a_cmd[2]) + GRAVITY
     return mass * math.hypot(cy, cz), math.atan2(-cy, cz)
@@ -122,7 +133,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     sc = scenario
     rng = np.random.default_rng([seed, index])
     car = Car(sc, rng)
-    gust = rng.uniform(0.0, 2.0 * math.pi, 3)
+    wind = make_wind(plant, sc.wind, int(rng.integers(2**32)))
     quad = make_plant(plant, rng)
     m = quad.mass
     phi_s = sc.inclination
@@ -138,6 +149,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     offset = np.array([0.0, -sc.start_behind, sc.start_above])
     quad.reset(car.position + offset, car.velocity, 0.0, m * GRAVITY)
     dt, period = sc.dt, sc.period
+    lead = 0.5 * period + sc.attitude_lead  # the command is held over the period and the attitude loop lags
     t = 0.0
     started = abs(sc.speed) < sc.slow_speed
     t_start = 0.0 if started else math.nan
@@ -180,13 +192,13 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             if res.trajectory is None:  # HOLD: keep following
                 thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3))
             elif attitude:
-                a = res.trajectory.sample(t)[2]
+                a = res.trajectory.sample(t + lead)[2]
                 roll = math.atan2(-a[1], a[2] + GRAVITY)
                 thrust = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf).thrust
             else:
                 # feedforward: the planned acceleration at mid-period (the command is held over it)
                 p_ref, v_ref, _, _ = res.trajectory.sample(t)
-                a_ref = res.trajectory.sample(t + 0.5 * period)[2]
+                a_ref = res.trajectory.sample(t + lead)[2]
                 thrust, roll = _track(sc, m, st, p_ref, v_ref, a_ref)
         if log is not None:
             log.t.append(t)
@@ -198,7 +210,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
         car.redraw()
         for _ in range(sc.substeps):
             car.advance(dt)
-            quad.step(thrust, roll, dt, wind_at(sc.wind, t, gust))
+            quad.step(thrust, roll, dt, wind(t))
             t += dt
             st = quad.state()
             if st.position[2] <= library.spec.limits.ground_height:

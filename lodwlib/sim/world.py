@@ -19,7 +19,10 @@ import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["Car", "ConstantVelocityKF", "wind_at"]
+__all__ = ["Car", "ConstantVelocityKF", "INITIAL_VELOCITY_STD", "wind_at"]
+
+#: Standard deviation (m/s) of the filter's initial velocity (zero: the car starts at rest).
+INITIAL_VELOCITY_STD: float = 0.5
 
 
 class Car:
@@ -81,7 +84,7 @@ class ConstantVelocityKF:
         """Predict to time ``t`` and fuse the detection ``z`` (3,)."""
         if self.x is None:
             self.x = np.stack([np.asarray(z, dtype=float), np.zeros(3)])
-            self.P = np.tile(np.diag([self.r, 25.0]), (3, 1, 1))
+            self.P = np.tile(np.diag([self.r, INITIAL_VELOCITY_STD**2]), (3, 1, 1))
             self.time = t
             return
         assert self.P is not None

@@ -1,0 +1,86 @@
+"""Monte Carlo over trials, in parallel through :mod:`lodwlib._parallel` (the one joblib entry).
+
+Trial ``i`` of a study seeded ``seed`` draws all its randomness from
+``numpy.random.default_rng([seed, i])``, so every method sees the same car,
+noise and wind in trial ``i``: comparisons are paired.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Sequence
+
+from .._parallel import parallel_map
+from ..errors import InvalidInputError
+from ..library import Library
+from .scenario import PLANTS, Scenario, resolve_method
+from .trial import TrialResult, run_trial
+
+__all__ = ["outcomes", "run_trials"]
+
+
+@functools.lru_cache(maxsize=4)
+def _library(path: str | None) -> Library:
+    return Library.open(path)
+
+
+def _one(method: str, scenario: Scenario, seed: int, index: int, library_path: str | None,
+         plant: str) -> TrialResult:
+    return run_trial(method, scenario, seed, index, _library(library_path), plant=plant)
+
+
+def run_trials(
+    method: str,
+    scenario: Scenario | None = None,
+    trials: int = 100,
+    seed: int = 0,
+    jobs: int = 1,
+    library: str | os.PathLike[str] | None = None,
+    plant: str = "sagittal",
+    progress: bool = False,
+) -> list[TrialResult]:
+    """Run ``trials`` paired trials of ``method`` (sorted by trial index).
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`~lodwlib.sim.scenario.METHODS` or an alias (``"ow"``, ``"te"``).
+    scenario : Scenario, optional
+        Default: the paper's (``Scenario()``).
+    trials, seed : int
+    jobs : int
+        Worker processes (loky).
+    library : path, optional
+        Library file (default: the shipped one).
+    plant : {"sagittal", "rotorpy"}
+    progress : bool
+        A tqdm progress bar on stderr.
+    """
+    method = resolve_method(method)
+    sc = scenario if scenario is not None else Scenario()
+    if not isinstance(sc, Scenario):
+        raise InvalidInputError(f"scenario must be a Scenario, got {type(sc).__name__}")
+    if plant not in PLANTS:
+        raise InvalidInputError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise InvalidInputError(f"trials must be an integer >= 1, got {trials!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InvalidInputError(f"seed must be an integer >= 0, got {seed!r}")
+    path = None if library is None else os.fspath(library)
+    _library(path)  # fail here, in the caller, on a bad library file
+    tasks = [(method, sc, seed, i, path, plant) for i in range(trials)]
+    results: list[TrialResult] = []
+    it = parallel_map(_one, tasks, jobs=jobs)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, total=trials, desc=f"sim {method}", unit="trial", leave=False)
+    for r in it:
+        results.append(r)
+    return sorted(results, key=lambda r: r.seed)
+
+
+def outcomes(results: Sequence[TrialResult]) -> list[bool]:
+    """Success per trial, by trial index (for :func:`~lodwlib.sim.stats.mcnemar`)."""
+    return [r.success for r in sorted(results, key=lambda r: r.seed)]

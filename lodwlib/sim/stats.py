@@ -1,0 +1,84 @@
+"""Aggregates of simulated trials: success rate with a Wilson interval, the paper's metrics, McNemar.
+
+The paper's columns (Tables I-II): success, Avg min T_f, Avg min Dis, RMS ``p_ry``, and the RMSE
+of the tangential and normal relative velocities about the centres of their allowed ranges
+(``v_ry``, ``v_rz``).  The impact metrics are over the trials that touched the surface plane.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.stats import binom
+
+from .scenario import SUCCESS_BOX
+from .trial import TrialResult
+
+__all__ = ["mcnemar", "summarize", "wilson_interval"]
+
+#: Normal quantile of the 95 % interval.
+Z95 = 1.959963984540054
+
+
+def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (``(0, 1)`` for no trials)."""
+    if trials <= 0:
+        return 0.0, 1.0
+    p = successes / trials
+    den = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / den
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
+    """Exact McNemar test of paired outcomes (trial ``i`` of ``a`` and of ``b`` share their seed).
+
+    Returns ``{"a_only": n10, "b_only": n01, "p_value": two-sided exact binomial p}``.
+    """
+    if len(a) != len(b):
+        raise ValueError(f"paired outcomes need equal lengths, got {len(a)} and {len(b)}")
+    n10 = sum(1 for x, y in zip(a, b, strict=True) if x and not y)
+    n01 = sum(1 for x, y in zip(a, b, strict=True) if y and not x)
+    n = n10 + n01
+    p = 1.0 if n == 0 else min(1.0, 2.0 * float(binom.cdf(min(n10, n01), n, 0.5)))
+    return {"a_only": n10, "b_only": n01, "p_value": p}
+
+
+def _centre(key: str) -> float:
+    lo, hi = SUCCESS_BOX[key]
+    return 0.5 * (lo + hi)
+
+
+def summarize(results: Sequence[TrialResult]) -> dict[str, Any]:
+    """The aggregate of one method's trials (the JSON of ``lodw sim``)."""
+    n = len(results)
+    k = sum(r.success for r in results)
+    lo, hi = wilson_interval(k, n)
+    touched = [r.impact for r in results if r.impact is not None]
+
+    def mean(values: list[float]) -> float | None:
+        vals = [v for v in values if math.isfinite(v)]
+        return float(np.mean(vals)) if vals else None
+
+    def rms(values: list[float]) -> float | None:
+        return float(np.sqrt(np.mean(np.square(values)))) if values else None
+
+    return {
+        "method": results[0].method if results else None,
+        "trials": n,
+        "successes": k,
+        "success_rate": k / n if n else None,
+        "ci95": [lo, hi],
+        "avg_min_tf": mean([r.min_tf for r in results]),
+        "avg_min_dis": mean([r.min_dis for r in results]),
+        "rms_p_ry": rms([i["p_ry"] for i in touched]),
+        "rmse_v_ry": rms([i["v_r_tau"] - _centre("v_r_tau") for i in touched]),
+        "rmse_v_rz": rms([i["v_rn"] - _centre("v_rn") for i in touched]),
+        "touched": len(touched),
+        "failures_by_reason": dict(Counter(r.reason for r in results if not r.success).most_common()),
+    }

@@ -1,0 +1,241 @@
+"""Closed-loop simulation: plant, car, Kalman filter, statistics, trials, runner and `lodw sim`."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+from lodwlib import GRAVITY, InvalidInputError, Library
+from lodwlib.sim import (
+    SUCCESS_BOX,
+    SagittalPlant,
+    Scenario,
+    TrialLog,
+    mcnemar,
+    resolve_method,
+    run_trial,
+    run_trials,
+    summarize,
+    wilson_interval,
+)
+from lodwlib.sim.world import Car, ConstantVelocityKF
+
+
+@pytest.fixture(scope="module")
+def library() -> Library:
+    return Library.open()
+
+
+# ---------------------------------------------------------------------------------------------- plant
+def test_sagittal_hover_and_tilt() -> None:
+    plant = SagittalPlant()
+    m = plant.mass
+    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), 0.0, m * GRAVITY)
+    for _ in range(600):
+        plant.step(m * GRAVITY, 0.0, 1 / 600, np.zeros(3))
+    st = plant.state()
+    np.testing.assert_allclose(st.position, [0, 0, 2.0], atol=1e-9)
+    np.testing.assert_allclose(st.acceleration, 0.0, atol=1e-9)
+    # a constant tilt phi with thrust m g / cos(phi): level flight accelerating at -g tan(phi) in y
+    phi = 0.2
+    for _ in range(1200):
+        plant.step(m * GRAVITY / math.cos(phi), phi, 1 / 600, np.zeros(3))
+    st = plant.state()
+    assert abs(st.roll - phi) < 1e-3 and abs(st.roll_rate) < 1e-2
+    drag = plant.params.drag * st.velocity[1] / m
+    assert abs(st.acceleration[1] - (-GRAVITY * math.tan(phi) - drag)) < 2e-2
+    assert abs(st.acceleration[2]) < 2e-2 and abs(st.thrust - m * GRAVITY / math.cos(phi)) < 1e-3
+    np.testing.assert_allclose(st.body_axis, [0, -math.sin(st.roll), math.cos(st.roll)])
+
+
+def test_sagittal_limits_and_lag() -> None:
+    plant = SagittalPlant()
+    p = plant.params
+    plant.reset(np.zeros(3), np.zeros(3), 0.0, 0.0)
+    plant.step(1e3, 0.0, p.motor_time_constant, np.zeros(3))  # thrust command clipped to max_thrust
+    st = plant.state()
+    assert 0.5 * p.max_thrust < st.thrust < (1 - math.exp(-1.0)) * p.max_thrust * 1.05
+    plant.reset(np.zeros(3), np.zeros(3), 0.0, p.mass * GRAVITY)
+    plant.step(p.mass * GRAVITY, 3.0, 1e-3, np.zeros(3))  # huge roll step: moment saturates
+    assert abs(plant.state().roll_rate - p.max_moment / p.inertia * 1e-3) < 1e-6
+
+
+def test_wind_drags_towards_the_wind() -> None:
+    plant = SagittalPlant()
+    m = plant.mass
+    plant.reset(np.zeros(3), np.zeros(3), 0.0, m * GRAVITY)
+    plant.step(m * GRAVITY, 0.0, 1 / 600, np.array([0.0, -4.0, 0.0]))
+    st = plant.state()
+    assert st.velocity[1] < 0.0
+    assert st.acceleration[1] == pytest.approx((-4.0 - st.velocity[1]) * plant.params.drag / m, rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------- world
+def test_car_ramps_to_speed_with_bounded_fluctuation() -> None:
+    sc = Scenario(speed=3.0)
+    car = Car(sc, np.random.default_rng(1))
+    t = 0.0
+    speeds = []
+    while t < 5.0:
+        car.redraw()
+        assert abs(car.offset[1]) <= sc.vel_fluct_y and abs(car.offset[2]) <= sc.vel_fluct_z
+        for _ in range(sc.substeps):
+            car.advance(sc.dt)
+            t += sc.dt
+        speeds.append(car.nominal)
+    assert speeds[0] == pytest.approx(1.5 / 30, rel=1e-9)
+    assert speeds[-1] == 3.0 and min(speeds) > 0
+    # position integrates the velocity: 3 m/s after 2 s of ramp -> y = 3 + 3 (t - 2) + fluctuation
+    assert abs(car.position[1] - (3.0 + 3.0 * (t - 2.0))) < 0.3
+    back = Car(Scenario(speed=-1.0), np.random.default_rng(1))
+    for _ in range(60):
+        back.advance(0.05)
+    assert back.nominal == -1.0
+
+
+def test_kalman_filter_converges_on_constant_velocity() -> None:
+    rng = np.random.default_rng(2)
+    kf = ConstantVelocityKF(0.5, 0.1 / math.sqrt(3))
+    v = np.array([0.0, 3.0, -0.2])
+    p0 = np.array([0.0, 1.0, 1.2])
+    errs = []
+    for i in range(300):
+        t = i / 30
+        kf.update(t, p0 + v * t + rng.uniform(-0.1, 0.1, 3))
+        errs.append(np.abs(kf.velocity - v))
+    assert np.all(np.mean(errs[-100:], axis=0) < 0.15)
+    assert np.all(kf.position_std < 0.06) and np.all(kf.velocity_std < 0.3)
+    # its std is honest: normalised velocity errors are of order 1
+    z = (kf.velocity - v) / kf.velocity_std
+    assert np.all(np.abs(z) < 4)
+
+
+# ---------------------------------------------------------------------------------------------- stats
+def test_wilson_interval_known_values() -> None:
+    lo, hi = wilson_interval(7, 10)
+    assert lo == pytest.approx(0.3968, abs=1e-4) and hi == pytest.approx(0.8922, abs=1e-4)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+    rng = np.random.default_rng(3)
+    for _ in range(50):  # coverage sanity: the interval contains the point estimate
+        n = int(rng.integers(1, 300))
+        k = int(rng.integers(0, n + 1))
+        lo, hi = wilson_interval(k, n)
+        assert lo <= k / n <= hi
+
+
+def test_mcnemar_against_brute_force() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        a = rng.random(60) < rng.uniform(0.2, 0.9)
+        b = rng.random(60) < rng.uniform(0.2, 0.9)
+        r = mcnemar(list(a), list(b))
+        n10, n01 = int(np.sum(a & ~b)), int(np.sum(b & ~a))
+        assert (r["a_only"], r["b_only"]) == (n10, n01)
+        n = n10 + n01
+        # brute force: probability of a split at least as extreme, under p = 1/2
+        probs = [binom.pmf(i, n, 0.5) for i in range(n + 1)]
+        extreme = sum(p for i, p in enumerate(probs) if p <= probs[n10] * (1 + 1e-9))
+        assert r["p_value"] == pytest.approx(min(1.0, extreme), rel=1e-6, abs=1e-12)
+    assert mcnemar([True] * 5, [True] * 5)["p_value"] == 1.0
+
+
+def test_methods_and_scenario_validation() -> None:
+    assert resolve_method("ow") == "ow+at" and resolve_method("te") == "te+at"
+    with pytest.raises(InvalidInputError):
+        resolve_method("fast")
+    for bad in ({"inclination_deg": 95}, {"substeps": 5}, {"detect_noise": -1}, {"speed": math.nan}):
+        with pytest.raises(InvalidInputError):
+            Scenario(**bad)
+    assert Scenario.from_dict(Scenario().to_dict()) == Scenario()
+
+
+# ---------------------------------------------------------------------------------------------- trials
+def test_trial_is_deterministic_and_paired(library: Library) -> None:
+    sc = Scenario()
+    a = run_trial("ow+tr", sc, 5, 3, library)
+    b = run_trial("ow+tr", sc, 5, 3, library)
+    assert a == b
+    # the same trial index of another method sees the same car: identical until the planners differ
+    log_ow, log_te = TrialLog(), TrialLog()
+    run_trial("ow+at", sc, 5, 3, library, log=log_ow)
+    run_trial("te+at", sc, 5, 3, library, log=log_te)
+    n = 40  # following mode (before the manoeuvre) is the same for every method
+    np.testing.assert_array_equal(np.array(log_ow.surface[:n]), np.array(log_te.surface[:n]))
+    np.testing.assert_array_equal(np.array(log_ow.quad[:n]), np.array(log_te.quad[:n]))
+
+
+def test_trial_verdicts_follow_the_success_box(library: Library) -> None:
+    results = [run_trial(m, Scenario(), 0, i, library) for m in ("ow+tr", "te+at") for i in range(6)]
+    for r in results:
+        if r.impact is not None and r.reason != "missed the surface":
+            inside = all(lo <= r.impact[k] <= hi for k, (lo, hi) in SUCCESS_BOX.items())
+            assert r.success == inside
+        assert r.success == (r.reason == "success")
+        if r.solved_tf:
+            assert r.min_tf == r.solved_tf[-1] and r.min_dis > 0
+    assert any(r.success for r in results)
+
+
+def test_perfect_world_perches(library: Library) -> None:
+    """No noise, no fluctuation: the oracle-informed OW+TR perches in every trial."""
+    sc = Scenario(detect_noise=0.0, vel_fluct_y=0.0, vel_fluct_z=0.0)
+    res = [run_trial("oracle", sc, 0, i, library) for i in range(3)]
+    assert all(r.success for r in res), [r.reason for r in res]
+    for r in res:
+        assert abs(r.impact["p_ry"]) < 0.05
+
+
+def test_run_trials_parallel_equals_serial_and_summary(library: Library) -> None:
+    serial = run_trials("te", trials=4, seed=1, jobs=1)
+    parallel = run_trials("te", trials=4, seed=1, jobs=2)
+    assert serial == parallel and [r.seed for r in serial] == [0, 1, 2, 3]
+    s = summarize(serial)
+    assert s["method"] == "te+at" and s["trials"] == 4 and s["successes"] == sum(r.success for r in serial)
+    assert s["ci95"] == list(wilson_interval(s["successes"], 4))
+    assert sum(s["failures_by_reason"].values()) == 4 - s["successes"]
+    touched = [r.impact for r in serial if r.impact is not None]
+    if touched:
+        assert s["rms_p_ry"] == pytest.approx(math.sqrt(np.mean([i["p_ry"] ** 2 for i in touched])))
+        assert s["rmse_v_rz"] == pytest.approx(math.sqrt(np.mean([(i["v_rn"] + 1.25) ** 2 for i in touched])))
+    with pytest.raises(InvalidInputError):
+        run_trials("ow", trials=0)
+    with pytest.raises(InvalidInputError):
+        run_trials("ow", plant="gazebo")
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "lodw_cli", *args], capture_output=True, text=True, timeout=600)
+
+
+def test_cli_sim_json_log_plot(tmp_path) -> None:
+    log, png = tmp_path / "sim.h5", tmp_path / "sim.png"
+    r = _run("sim", "--trials", "3", "--jobs", "2", "--json", "--log", str(log), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    keys = {"method", "trials", "successes", "success_rate", "ci95", "avg_min_tf", "avg_min_dis", "rms_p_ry",
+            "rmse_v_ry", "rmse_v_rz", "failures_by_reason"}
+    assert keys <= set(out) and out["method"] == "ow+tr" and out["trials"] == 3
+    import h5py
+
+    with h5py.File(log, "r") as f:
+        assert list(f["trials/trial"][()]) == [0, 1, 2]
+        assert int(f["trials/success"][()].sum()) == out["successes"]
+        assert json.loads(f.attrs["summary_json"])["successes"] == out["successes"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = _run("sim", "--trials", "2", "--method", "te")
+    assert r.returncode == 0 and "sim te+at on sagittal" in r.stdout
+
+
+@pytest.mark.parametrize("args", [["--method", "xx"], ["--trials", "0"], ["--speed", "nan"], ["--plant", "gazebo"],
+                                  ["--inclination-deg", "120"], ["--library", "/nonexistent.h5"]])
+def test_cli_sim_errors_one_line(args: list[str]) -> None:
+    r = _run("sim", "--trials", "1", *args)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("lodw: error:"), r.stderr
