@@ -14,7 +14,10 @@ Stages (the same gains, limits and ``T_eps`` for every method):
   plan's jerk ramp would restart every cycle and never build up).
 * **Attitude tracking** (planner status ``ATTITUDE_STAGE``, ``T_f < T_eps``): roll
   follows the planned ``phi(t) = atan2(-a_y, a_z + g)`` without position
-  feedback; the thrust is ``f_p`` (AT) or the :class:`~lodwlib.ThrustRegulator`'s (TR).
+  feedback; the thrust is the planned ``f_p`` (AT) plus, for TR, the
+  :class:`~lodwlib.ThrustRegulator`'s compensation ``f_o``.  Roll and ``f_p`` are
+  sampled at the same led time (like thrust and roll of the tracking stage, which
+  both come from one ``a_cmd``).
 
 Impact is the first crossing of the surface plane by the contact point (``l``
 below the centroid along the body axis), found at the integration rate and
@@ -192,9 +195,11 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             if res.trajectory is None:  # HOLD: keep following
                 thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3))
             elif attitude:
+                # roll and planned thrust f_p of the plan at the same (led) time; TR adds its f_o
                 a = res.trajectory.sample(t + lead)[2]
                 roll = math.atan2(-a[1], a[2] + GRAVITY)
-                thrust = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf).thrust
+                f_o = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf).f_o
+                thrust = float(reg.planned_thrust(res.trajectory, t + lead)) + f_o
             else:
                 # feedforward: the planned acceleration at mid-period (the command is held over it)
                 p_ref, v_ref, _, _ = res.trajectory.sample(t)
