@@ -120,7 +120,8 @@ def test_kalman_filter_converges_on_constant_velocity() -> None:
 def test_wilson_interval_known_values() -> None:
     lo, hi = wilson_interval(7, 10)
     assert lo == pytest.approx(0.3968, abs=1e-4) and hi == pytest.approx(0.8922, abs=1e-4)
-    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+    for n in (3, 20, 500):
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
     rng = np.random.default_rng(3)
     for _ in range(50):  # coverage sanity: the interval contains the point estimate
         n = int(rng.integers(1, 300))

@@ -32,7 +32,10 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
     den = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / den
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / den
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exact ends at 0 and n successes (centre - half rounds to ~1e-17 there)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return lo, hi
 
 
 def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
