@@ -35,6 +35,17 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, out: str | os.PathLike[str]) -> None:
+    """Lay out, write (format from the suffix) and close a figure; a bad path is a LodwError."""
+    fig.tight_layout()
+    try:
+        fig.savefig(os.fspath(out), dpi=110)
+    except (OSError, ValueError) as exc:  # missing folder, unknown image format
+        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
+    finally:
+        plt.close(fig)
+
+
 def _nearest(values: np.ndarray, wanted: Sequence[float] | None, count: int) -> list[int]:
     if wanted is None:
         return sorted(set(np.linspace(0, len(values) - 1, min(count, len(values))).round().astype(int).tolist()))
@@ -112,13 +123,7 @@ def plot_library(
     axes[0][0].set_ylabel("z (m)")
     fig.suptitle(f"LODW chains relative to the moving surface (T = {T:g} s, N = {library.spec.scan.n_waypoints}; "
                  "dots: waypoints)")
-    fig.tight_layout()
-    try:
-        fig.savefig(os.fspath(out), dpi=110)
-    except (OSError, ValueError) as exc:  # missing folder, unknown image format
-        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
-    finally:
-        plt.close(fig)
+    _save(plt, fig, out)
 
 
 def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: Any = None) -> None:
@@ -172,13 +177,7 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     axt.set_xlabel("t (s)")
     axt.legend(fontsize=7, loc="best")
     axt.set_title("velocity and thrust (grey: segment boundaries)")
-    fig.tight_layout()
-    try:
-        fig.savefig(os.fspath(out), dpi=110)
-    except (OSError, ValueError) as exc:
-        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
-    finally:
-        plt.close(fig)
+    _save(plt, fig, out)
 
 
 def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike[str]) -> None:
@@ -224,10 +223,4 @@ def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike
         axt.axvspan(t[att[0]], t[-1], color="C2", alpha=0.15, label="attitude stage")
     axt.set_xlabel("t (s)")
     axt.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    try:
-        fig.savefig(os.fspath(out), dpi=110)
-    except (OSError, ValueError) as exc:
-        raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
-    finally:
-        plt.close(fig)
+    _save(plt, fig, out)
