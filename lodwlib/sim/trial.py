@@ -201,7 +201,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
                 f_o = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf).f_o
                 thrust = float(reg.planned_thrust(res.trajectory, t + lead)) + f_o
             else:
-                # feedforward: the planned acceleration at mid-period (the command is held over it)
+                # feedforward: the planned acceleration `lead` ahead (held command, attitude-loop lag)
                 p_ref, v_ref, _, _ = res.trajectory.sample(t)
                 a_ref = res.trajectory.sample(t + lead)[2]
                 thrust, roll = _track(sc, m, st, p_ref, v_ref, a_ref)
