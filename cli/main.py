@@ -344,7 +344,7 @@ def sim(method: str, trials: int, seed: int, jobs: int, plant: str, inclination_
     from lodwlib import sim as S
 
     m = S.resolve_method(method)
-    sc = S.Scenario(inclination_deg=_finite((inclination_deg,), "--inclination-deg")[0], speed=speed,
+    sc = S.Scenario(inclination_deg=inclination_deg, speed=speed,
                     height=height, detect_noise=detect_noise, vel_fluct_y=vel_fluct_y, vel_fluct_z=vel_fluct_z,
                     wind=wind)
     if plant == "rotorpy":

@@ -135,10 +135,14 @@ def transform_waypoints(states: object, old_target: object, new_target: object, 
     old = as_state(old_target, "old_target")
     new = as_state(new_target, "new_target")
     t = as_positive_float(T, "T", 10.0)
-    d = new - old
+    return shift_waypoints_unchecked(arr, new - old, t)
+
+
+def shift_waypoints_unchecked(states: np.ndarray, d: np.ndarray, T: float) -> np.ndarray:
+    """:func:`transform_waypoints` without argument checks: ``states[k] + exp(-A k T) d`` (the planner's hot path)."""
     dp, dv, da = d[0:3], d[3:6], d[6:9]
-    k = np.arange(arr.shape[0], dtype=np.float64)[:, None] * t  # (N+1, 1): elapsed k T
-    out = arr.copy()
+    k = np.arange(states.shape[0], dtype=np.float64)[:, None] * T  # (N+1, 1): elapsed k T
+    out = states.copy()
     # exp(-A s) d with s = k T: [dp - s dv + s^2/2 da, dv - s da, da]
     out[:, 0:3] += dp - k * dv + 0.5 * k * k * da
     out[:, 3:6] += dv - k * da

@@ -57,7 +57,7 @@ from . import _ruckig
 from ._validation import as_finite_float, as_positive_float
 from .config import VehicleLimits, _Settings, resolve
 from .constants import DURATION_TOL
-from .dynamics import terminal_state_unchecked, transition_matrix
+from .dynamics import shift_waypoints_unchecked, terminal_state_unchecked, transition_matrix
 from .errors import InvalidInputError, LodwError
 from .library import Library
 from .trajectory import Trajectory
@@ -291,16 +291,6 @@ class _Solved:
     target: np.ndarray
 
 
-def _shift_chain(states: np.ndarray, d: np.ndarray, T: float) -> np.ndarray:
-    """Property 2 on every row: ``states[i] + exp(-A i T) d`` (see :func:`~lodwlib.dynamics.transform_waypoints`)."""
-    s = np.arange(states.shape[0], dtype=np.float64)[:, None] * T
-    out = states.copy()
-    out[:, 0:3] += d[0:3] - s * d[3:6] + 0.5 * s * s * d[6:9]
-    out[:, 3:6] += d[3:6] - s * d[6:9]
-    out[:, 6:9] += d[6:9]
-    return out
-
-
 def _forward_nearest(positions: np.ndarray, p_q: np.ndarray) -> int:
     """GetForwardNearestLODW: the first ``i`` with ``(p_wi - p_q) . (p_w(i-1) - p_wi) < 0`` gives ``k = i-1``.
 
@@ -366,6 +356,8 @@ class Planner:
         self._amax = np.asarray(self.limits.max_acceleration)
         self._amin = np.asarray(self.limits.min_acceleration)
         self._jmax = np.asarray(self.limits.max_jerk)
+        spec = library.spec
+        self._speed_direction = spec.speed_direction if spec.surface_speed is not None else None
         self._cache: OrderedDict[tuple, _Chain | LodwError] = OrderedDict()
         self._last: _Solved | None = None
         self._calls = 0
@@ -447,7 +439,7 @@ class Planner:
     def _chain(self, p_s: np.ndarray, v_s: np.ndarray, phi: float) -> _Chain:
         """The library chain for this surface (cached; raises the lookup's LodwError)."""
         zq = round(float(p_s[2]) / CACHE_HEIGHT_QUANTUM)
-        direction = self.library.spec.speed_direction if self.library.spec.surface_speed is not None else None
+        direction = self._speed_direction
         sq = round(float(direction @ v_s) / CACHE_SPEED_QUANTUM) if direction is not None else None
         key = (phi, zq, sq)
         hit = self._cache.get(key)
@@ -526,7 +518,7 @@ class Planner:
             d = None
         else:
             d = target - chain.states[0]
-            waypoints = _shift_chain(chain.states, d, T)
+            waypoints = shift_waypoints_unchecked(chain.states, d, T)
             k = _forward_nearest(waypoints[:, 0:3], xq[0:3])
             k = max(min(k, int(math.floor((T_f - MIN_FIRST_SEGMENT) / T))), 0)
             ks = [k, k - 1] if k > 0 else [0]

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..constants import GRAVITY
 from ..dynamics import surface_frame
+from ..errors import InvalidInputError
 from ..library import Library
 from ..planner import Planner, PlannerSettings, PlanStatus, SurfacePrediction
 from ..regulator import ThrustRegulator
@@ -103,8 +104,6 @@ def make_plant(name: str, rng: np.random.Generator) -> Plant:
         from .rotorpy_plant import RotorPyPlant
 
         return RotorPyPlant()
-    from ..errors import InvalidInputError
-
     raise InvalidInputError(f"plant must be 'sagittal' or 'rotorpy', got {name!r}")
 
 
@@ -223,7 +222,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             rel = st.position - scan.contact_offset * st.body_axis - car.position
             d = float(rel @ z_s)
             if d <= 0.0 < prev_d:
-                impact = _impact(rel, d, prev_d, st, car, y_s, z_s, phi_s, t - t_start)
+                impact = _impact(rel, d, st, car, y_s, z_s, phi_s, t - t_start)
                 if abs(impact["p_ry"]) > sc.surface_extent:
                     return _result(method, index, False, "missed the surface", impact, min_tf, min_dis, solved,
                                    statuses)
@@ -233,14 +232,15 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             prev_d = d
 
 
-def _impact(rel: np.ndarray, d: float, prev_d: float, st: PlantState, car: Car, y_s: np.ndarray,
-            z_s: np.ndarray, phi_s: float, t: float) -> dict[str, Any]:
+def _impact(rel: np.ndarray, d: float, st: PlantState, car: Car, y_s: np.ndarray, z_s: np.ndarray, phi_s: float,
+            t: float) -> dict[str, Any]:
     """The impact state, with the contact point moved back onto the plane (linear in the last step)."""
     v_rel = st.velocity - car.velocity
     # the last step moved the contact point by about v_rel * dt along the normal: undo the overshoot
-    back = d / float(v_rel @ z_s) if float(v_rel @ z_s) < 0.0 else 0.0
+    v_rn = float(v_rel @ z_s)
+    back = d / v_rn if v_rn < 0.0 else 0.0
     on_plane = rel - back * v_rel
-    return {"p_ry": float(on_plane @ y_s), "v_r_tau": float(v_rel @ y_s), "v_rn": float(v_rel @ z_s),
+    return {"p_ry": float(on_plane @ y_s), "v_r_tau": float(v_rel @ y_s), "v_rn": v_rn,
             "phi_error": float(st.roll - phi_s), "time": float(t)}
 
 
