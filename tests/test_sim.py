@@ -76,6 +76,25 @@ def test_wind_drags_towards_the_wind() -> None:
     assert st.acceleration[1] == pytest.approx((-4.0 - st.velocity[1]) * plant.params.drag / m, rel=1e-9)
 
 
+def test_disturbance_observer_finds_the_drag() -> None:
+    """In a constant headwind at hover the observer converges to the drag acceleration."""
+    from lodwlib.sim.trial import DisturbanceObserver
+
+    plant = SagittalPlant()
+    m = plant.mass
+    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), 0.0, m * GRAVITY)
+    obs = DisturbanceObserver(0.1, 1 / 30)
+    wind = np.array([0.0, -5.0, 0.0])
+    for _ in range(30):
+        for _ in range(20):
+            plant.step(m * GRAVITY, 0.0, 1 / 600, wind)
+        d = obs.update(plant.state(), m)
+    st = plant.state()
+    want = plant.params.drag * (wind - st.velocity) / m
+    np.testing.assert_allclose(d, want, atol=2e-3)
+    assert d[1] < -0.2
+
+
 # ---------------------------------------------------------------------------------------------- world
 def test_car_ramps_to_speed_with_bounded_fluctuation() -> None:
     sc = Scenario(speed=3.0)

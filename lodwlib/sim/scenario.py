@@ -78,6 +78,9 @@ class Scenario(_Settings):
         Mean wind speed (a headwind, along -Y) with gusts; 0 for none.
     tracking_kp, tracking_kd : 1/s^2, 1/s
         Position-velocity tracking gains (feedback plus the planned acceleration).
+    disturbance_time_constant : s
+        Low-pass time constant of the disturbance observer (external acceleration: drag, wind)
+        that the tracking controller compensates.
     attitude_lead : s
         The planned acceleration (tracking) and roll (attitude stage) are commanded this much
         ahead, plus half a control period (the command is held over the period): the lag of a PD
@@ -106,6 +109,7 @@ class Scenario(_Settings):
     tracking_kp: float = 16.0
     tracking_kd: float = 8.0
     attitude_lead: float = 0.07
+    disturbance_time_constant: float = 0.1
     regulation_bound: float = 0.3
 
     _table: ClassVar[str] = "scenario"
@@ -131,6 +135,8 @@ class Scenario(_Settings):
         s(self, "timeout", as_positive_float(self.timeout, "timeout", 1000.0))
         s(self, "tracking_kp", as_positive_float(self.tracking_kp, "tracking_kp", 1e4))
         s(self, "tracking_kd", as_positive_float(self.tracking_kd, "tracking_kd", 1e3))
+        s(self, "disturbance_time_constant", as_positive_float(self.disturbance_time_constant,
+                                                              "disturbance_time_constant", 10.0))
         s(self, "attitude_lead", as_finite_float(self.attitude_lead, "attitude_lead", 0.0, 1.0))
         s(self, "regulation_bound", as_positive_float(self.regulation_bound, "regulation_bound", 1.0))
 

@@ -6,7 +6,8 @@ Stages (the same gains, limits and ``T_eps`` for every method):
   above the estimated contact point, at its estimated velocity, until the car's
   speed first reaches ``start_speed_fraction`` of the nominal speed.
 * **Position-velocity tracking** of the planned trajectory while the planner is
-  not in the attitude stage: ``a_cmd = a_ref + kp (p_ref - p) + kd (v_ref - v)``,
+  not in the attitude stage: ``a_cmd = a_ref + kp (p_ref - p) + kd (v_ref - v) - d``
+  with ``d`` the :class:`DisturbanceObserver`'s external acceleration (drag, wind),
   thrust ``m |a_cmd + g e3|`` and roll ``atan2(-a_y, a_z + g)`` of it.  The command
   is held over the control period, so ``a_ref`` is the plan's at mid-period, and
   the planner starts each replan from the measured position and velocity and the
@@ -43,7 +44,7 @@ from .plant import Plant, PlantState, SagittalPlant
 from .scenario import SUCCESS_BOX, Scenario, resolve_method
 from .world import Car, ConstantVelocityKF, wind_at
 
-__all__ = ["TrialLog", "TrialResult", "make_plant", "make_wind", "run_trial"]
+__all__ = ["DisturbanceObserver", "TrialLog", "TrialResult", "make_plant", "make_wind", "run_trial"]
 
 
 @dataclass(frozen=True)
@@ -117,14 +118,33 @@ def make_wind(plant: str, mean: float, seed: int) -> Callable[[float], np.ndarra
     return lambda t: wind_at(mean, t, phases)
 
 
+class DisturbanceObserver:
+    """The external acceleration (drag, wind): measured acceleration minus the thrust's, low-passed.
+
+    ``d = a - (f/m) b3 + g e3``, filtered with a first-order lag of ``time_constant`` (s) at the
+    control ``period`` (s).  The tracking controller subtracts it from its command, so the
+    unmodelled drag of the plant does not build a lag behind the plan.
+    """
+
+    def __init__(self, time_constant: float, period: float) -> None:
+        self.alpha = period / (time_constant + period)
+        self.estimate = np.zeros(3)
+
+    def update(self, st: PlantState, mass: float) -> np.ndarray:
+        """Fuse one measurement; returns the current estimate (3,) m/s^2."""
+        measured = st.acceleration - st.thrust / mass * st.body_axis + np.array([0.0, 0.0, GRAVITY])
+        self.estimate = (1.0 - self.alpha) * self.estimate + self.alpha * measured
+        return self.estimate
+
+
 def _thrust_roll(a_cmd: np.ndarray, mass: float) -> tuple[float, float]:
     cy, cz = float(a_cmd[1]), float(a_cmd[2]) + GRAVITY
     return mass * math.hypot(cy, cz), math.atan2(-cy, cz)
 
 
 def _track(sc: Scenario, mass: float, st: PlantState, p_ref: np.ndarray, v_ref: np.ndarray,
-           a_ref: np.ndarray) -> tuple[float, float]:
-    a_cmd = a_ref + sc.tracking_kp * (p_ref - st.position) + sc.tracking_kd * (v_ref - st.velocity)
+           a_ref: np.ndarray, disturbance: np.ndarray) -> tuple[float, float]:
+    a_cmd = a_ref + sc.tracking_kp * (p_ref - st.position) + sc.tracking_kd * (v_ref - st.velocity) - disturbance
     return _thrust_roll(a_cmd, mass)
 
 
@@ -161,8 +181,10 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     attitude = False
     res = None
     prev_d = float((quad.state().position - scan.contact_offset * quad.state().body_axis - car.position) @ z_s)
+    observer = DisturbanceObserver(sc.disturbance_time_constant, period)
     while True:
         st = quad.state()
+        dist = observer.update(st, m)
         kf.update(t, car.detect())
         if not started and abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed):
             started, t_start = True, t
@@ -173,7 +195,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
         else:
             surf = SurfacePrediction(t, kf.position, kf.velocity, phi_s, kf.position_std, kf.velocity_std)
         if not started:
-            thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3))
+            thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3), dist)
         else:
             if not attitude:
                 # replan from the measured position and velocity and the planned acceleration: the
@@ -192,7 +214,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
                 attitude = res.status == PlanStatus.ATTITUDE_STAGE
             assert res is not None
             if res.trajectory is None:  # HOLD: keep following
-                thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3))
+                thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3), dist)
             elif attitude:
                 # roll and planned thrust f_p of the plan at the same (led) time; TR adds its f_o
                 a = res.trajectory.sample(t + lead)[2]
@@ -203,7 +225,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
                 # feedforward: the planned acceleration `lead` ahead (held command, attitude-loop lag)
                 p_ref, v_ref, _, _ = res.trajectory.sample(t)
                 a_ref = res.trajectory.sample(t + lead)[2]
-                thrust, roll = _track(sc, m, st, p_ref, v_ref, a_ref)
+                thrust, roll = _track(sc, m, st, p_ref, v_ref, a_ref, dist)
         if log is not None:
             log.t.append(t)
             log.quad.append(st.state9)
