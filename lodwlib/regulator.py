@@ -48,7 +48,8 @@ __all__ = [
 
 #: Below this |omega_bar| (rad/s) the roll is taken as not moving towards phi_s: no horizon, f_o = 0.
 OMEGA_TOL: float = 1e-3
-#: Horizons ``T_F`` (s) at or below this are "the roll has reached phi_s": no horizon, f_o = 0.
+#: Default ``ThrustRegulator.min_horizon`` (s): horizons ``T_F`` at or below it are "the roll has
+#: reached phi_s": no horizon, f_o = 0.
 MIN_HORIZON: float = 1e-4
 #: Horizons ``T_F`` (s) above this are implausible for an attitude-tracking stage: no horizon, f_o = 0.
 MAX_HORIZON: float = 10.0
@@ -124,6 +125,7 @@ def thrust_problem(
     planned_thrust: Callable[[np.ndarray], Any],
     *,
     breakpoints: object = None,
+    disturbance: object = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Transformed initial state and target of the thrust problem (eq. ocp), from untransformed quantities.
 
@@ -138,7 +140,8 @@ def thrust_problem(
     ``int_0^T (T - s) h(s) ds``).  Then, for any ``f_o``, the transformed terminal
     state minus ``x_target`` equals the untransformed terminal error
     ``[y(T) - y_T, v_y(T) - v_yT, z(T) - z_T, v_z(T) - v_zT]`` of the planar model
-    ``y'' = -(f/m) sin phi``, ``z'' = (f/m) cos phi - g`` with ``f = f_p + f_o``.
+    ``y'' = -(f/m) sin phi + d_y``, ``z'' = (f/m) cos phi - g + d_z`` with ``f = f_p + f_o``
+    and a constant external acceleration ``d`` (zero by default: the paper's model).
 
     Parameters
     ----------
@@ -165,6 +168,10 @@ def thrust_problem(
         :data:`QUAD_PANELS` panels of :data:`QUAD_NODES` nodes per smooth piece)
         is split there; values outside ``(0, horizon)`` are ignored.  Without
         them ``f_p`` is assumed smooth on the whole horizon.
+    disturbance : (3,) m/s^2, optional
+        A constant external acceleration ``d`` (drag, wind) over the horizon, e.g. a
+        disturbance observer's estimate; its ``x`` component is ignored.  It moves the
+        target by ``-d_y T^2/2, -d_y T, -d_z T^2/2, -d_z T``.
 
     Returns
     -------
@@ -188,6 +195,7 @@ def thrust_problem(
     if not callable(planned_thrust):
         raise InvalidInputError(f"planned_thrust must be callable (times -> thrusts), got {planned_thrust!r}")
     bp = None if breakpoints is None else as_finite_array(breakpoints, "breakpoints").reshape(-1)
+    d = np.zeros(3) if disturbance is None else as_finite_array(disturbance, "disturbance", (3,))
     tau, w = _quadrature(T, bp)
     f = _evaluate_thrust(planned_thrust, tau)
     ph = ph0 + om * tau
@@ -198,10 +206,10 @@ def thrust_problem(
     jy, jz = float(w @ (rem * hy)), float(w @ (rem * hz))
     x0 = np.array([x[1], x[4], x[2], x[5]])
     x_target = np.array([
-        xt[1] + jy,
-        xt[4] + iy,
-        xt[2] - jz + 0.5 * GRAVITY * T * T,
-        xt[5] - iz + GRAVITY * T,
+        xt[1] + jy - 0.5 * d[1] * T * T,
+        xt[4] + iy - d[1] * T,
+        xt[2] - jz + 0.5 * (GRAVITY - d[2]) * T * T,
+        xt[5] - iz + (GRAVITY - d[2]) * T,
     ])
     return x0, x_target
 
@@ -219,7 +227,7 @@ class RegulatorStatus(enum.StrEnum):
     PASSTHROUGH = "passthrough"
     #: No plan or no trajectory: ``thrust = m g`` (hover), ``f_p`` and ``f_o`` reported as nan and 0.
     NO_PLAN = "no_plan"
-    #: No usable horizon: ``T_F <= MIN_HORIZON`` (roll at or past phi_s), ``T_F > MAX_HORIZON``,
+    #: No usable horizon: ``T_F <= min_horizon`` (roll at or past phi_s), ``T_F > MAX_HORIZON``,
     #: ``|omega_bar| < OMEGA_TOL``, or less than ``MIN_REMAINING_PLAN`` of the plan left.  ``f_o = 0``.
     NO_HORIZON = "no_horizon"
     #: The f_o bounds clipped to keep ``f_p + f_o`` in ``[0, max_thrust]`` are empty or narrower
@@ -298,6 +306,15 @@ class ThrustRegulator:
         Supplies ``l``, ``v_n``, ``v_tau`` of the terminal state (eq. 1); default ``ScanSpec()``.
     method : {"tr", "at"}
         ``"tr"``: thrust regulation; ``"at"``: the baseline, ``thrust = f_p``.
+    thrust_lead : s
+        ``f_p`` is the plan's thrust this much ahead of the current time, in the command
+        (``f_p(t + thrust_lead) + f_o``) and in the model (``f_p(t + thrust_lead + tau)``).
+        A loop that commands the planned roll ahead to make up for its attitude lag sets
+        the same lead here, so that the model predicts the thrust the loop applies.
+    min_horizon : s
+        ``T_F`` at or below this gives no horizon (``f_o = 0``); default :data:`MIN_HORIZON`.
+        A loop may set its control period: the command is held that long, so a shorter
+        horizon would be held past its own end.
 
     Raises
     ------
@@ -313,6 +330,8 @@ class ThrustRegulator:
     max_thrust: float | None = None
     scan: ScanSpec | None = None
     method: str = "tr"
+    thrust_lead: float = 0.0
+    min_horizon: float = MIN_HORIZON
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -336,6 +355,8 @@ class ThrustRegulator:
             raise InvalidInputError(f"scan must be a ScanSpec or None, got {type(self.scan).__name__}")
         if not isinstance(self.method, str) or self.method not in _METHODS:
             raise InvalidInputError(f"method must be one of {list(_METHODS)}, got {self.method!r}")
+        s(self, "thrust_lead", as_finite_float(self.thrust_lead, "thrust_lead", 0.0, 1.0))
+        s(self, "min_horizon", as_positive_float(self.min_horizon, "min_horizon", MAX_HORIZON))
 
     @property
     def hover_thrust(self) -> float:
@@ -379,7 +400,7 @@ class ThrustRegulator:
                              status=status, horizon=float(horizon), reason=reason)
 
     def command(self, t: float, quad_state: object, roll: float, roll_rate: float | None, plan: Any,
-                surface: _Surface) -> ThrustCommand:
+                surface: _Surface, disturbance: object = None) -> ThrustCommand:
         """This cycle's thrust (receding horizon: re-solved from the current state every call).
 
         Parameters
@@ -400,6 +421,9 @@ class ThrustRegulator:
             Anything with ``.inclination`` (``phi_s``, rad) and
             ``.state_at(t) -> (position (3,), velocity (3,))``, the predicted surface at
             absolute time ``t``.
+        disturbance : (3,) m/s^2, optional
+            Estimated external acceleration (drag, wind), held constant over the horizon in
+            the model (see :func:`thrust_problem`); ``None``: the paper's model, without.
 
         Returns
         -------
@@ -410,11 +434,12 @@ class ThrustRegulator:
         * ``phi_p(t) = atan2(-a_y, a_z + g)`` from the plan;
           ``omega_bar = (phi_p(end) - phi_p(t)) / (end - t)``;
           ``T_F = (phi_s - roll) / omega_bar``.
-        * ``f_p(tau) = m |(a_y, a_z + g)|`` of the plan at ``t + tau`` (held after its end).
+        * ``f_p(tau) = m |(a_y, a_z + g)|`` of the plan at ``t + thrust_lead + tau`` (held
+          after its end).
         * Target: ``terminal_state_unchecked(*surface.state_at(t + T_F), phi_s, scan)``.
         * Bounds: ``[max(f_low, -min f_p), min(f_high, max_thrust - max f_p)]`` with the
-          extrema of ``f_p`` over ``[t, t + T_F]``, so ``f_p + f_o`` stays in ``[0, max_thrust]``.
-        * ``thrust = f_p(t) + mean of f_o over [0, min(control_period, T_F)]``.
+          extrema of ``f_p`` over ``[0, T_F]``, so ``f_p + f_o`` stays in ``[0, max_thrust]``.
+        * ``thrust = f_p(0) + mean of f_o over [0, min(control_period, T_F)]``.
 
         It never raises: every failure is a status (see :class:`RegulatorStatus`).
         """
@@ -431,7 +456,7 @@ class ThrustRegulator:
         if not math.isfinite(tt):
             return self._out(RegulatorStatus.INVALID_INPUT, f"t must be a finite time, got {t!r}")
         try:
-            f_p_now = float(self.planned_thrust(traj, tt))
+            f_p_now = float(self.planned_thrust(traj, tt + self.thrust_lead))
         except Exception as exc:  # a plan object we do not control
             return self._out(RegulatorStatus.FAILED, f"cannot sample the plan: {type(exc).__name__}: {exc}")
         if not math.isfinite(f_p_now):
@@ -439,12 +464,12 @@ class ThrustRegulator:
         if self.method == "at":
             return self._out(RegulatorStatus.PASSTHROUGH, "AT baseline: thrust = f_p", f_p_now)
         try:
-            return self._regulate(tt, quad_state, roll, roll_rate, traj, surface, f_p_now)
+            return self._regulate(tt, quad_state, roll, roll_rate, traj, surface, f_p_now, disturbance)
         except Exception as exc:  # the loop must keep flying: report, do not raise
             return self._out(RegulatorStatus.FAILED, f"{type(exc).__name__}: {exc}", f_p_now)
 
     def _regulate(self, t: float, quad_state: object, roll: float, roll_rate: float | None, traj: Any,
-                  surface: _Surface, f_p_now: float) -> ThrustCommand:
+                  surface: _Surface, f_p_now: float, disturbance: object) -> ThrustCommand:
         bad = RegulatorStatus.INVALID_INPUT
         try:
             x = np.asarray(quad_state, dtype=np.float64)
@@ -457,6 +482,11 @@ class ThrustRegulator:
             return self._out(bad, f"roll must be finite, got {roll!r}", f_p_now)
         if roll_rate is not None and not math.isfinite(_finite_or_nan(roll_rate)):
             return self._out(bad, f"roll_rate must be finite or None, got {roll_rate!r}", f_p_now)
+        if disturbance is not None:
+            try:
+                disturbance = as_finite_array(disturbance, "disturbance", (3,))
+            except InvalidInputError as exc:
+                return self._out(bad, str(exc), f_p_now)
         phi_s = _finite_or_nan(getattr(surface, "inclination", math.nan))
         if not 0.0 <= phi_s <= math.pi / 2:  # also catches NaN
             return self._out(bad, f"surface.inclination must be finite, in [0, pi/2], got {phi_s!r}", f_p_now)
@@ -474,8 +504,8 @@ class ThrustRegulator:
             return self._out(RegulatorStatus.NO_HORIZON, f"|omega_bar| = {abs(omega_bar):.3g} rad/s < OMEGA_TOL",
                              f_p_now)
         T = (phi_s - phi0) / omega_bar
-        if not T > MIN_HORIZON:
-            return self._out(RegulatorStatus.NO_HORIZON, f"T_F = {T:.3g} s <= MIN_HORIZON (roll at or past phi_s)",
+        if not T > self.min_horizon:
+            return self._out(RegulatorStatus.NO_HORIZON, f"T_F = {T:.3g} s <= min_horizon (roll at or past phi_s)",
                              f_p_now, T)
         if T > MAX_HORIZON:
             return self._out(RegulatorStatus.NO_HORIZON, f"T_F = {T:.3g} s > MAX_HORIZON", f_p_now, T)
@@ -489,7 +519,8 @@ class ThrustRegulator:
         target = terminal_state_unchecked(p_s, v_s, phi_s, self.scan)
 
         knots = traj.knots
-        fp_min, fp_max = self._thrust_range(traj, t, T, knots)
+        t_p = t + self.thrust_lead  # the plan's time of f_p(0)
+        fp_min, fp_max = self._thrust_range(traj, t_p, T, knots)
         lo = max(self.f_low, -fp_min)
         hi = min(self.f_high, float(self.max_thrust) - fp_max)  # type: ignore[arg-type]
         if not hi - lo > BOUNDS_TOL:
@@ -501,9 +532,10 @@ class ThrustRegulator:
             reason = f"f_o bounds clipped to [{lo:.4g}, {hi:.4g}] N"
 
         def f_p(tau: np.ndarray) -> np.ndarray:
-            return self.planned_thrust(traj, t + tau)
+            return self.planned_thrust(traj, t_p + tau)
 
-        x0, x_target = thrust_problem(x, target, phi0, omega_bar, T, self.mass, f_p, breakpoints=knots - t)
+        x0, x_target = thrust_problem(x, target, phi0, omega_bar, T, self.mass, f_p, breakpoints=knots - t_p,
+                                      disturbance=disturbance)
         schedule = solve_switching_times(x0, x_target, phi0, omega_bar, T, self.mass, lo, hi, weights=self.weights)
         f_o = schedule.average(0.0, min(self.control_period, T))
         if not math.isfinite(f_o):

@@ -97,6 +97,7 @@ class StudyConfig:
     diag_methods: tuple = ("ow+tr", "ow+at", "te+at", "oracle")
     plant_diag_trials: int = 200
     rotorpy_diag_trials: int = 40
+    ablations: bool = True
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -105,7 +106,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                   map_speeds=(-1, 0, 1, 2, 3, 4), rotorpy_trials=6,
                   sensitivity_trials=20, diag_trials=10, plant_diag_trials=20, rotorpy_diag_trials=4),
     "smoke": dict(label="smoke", trials=3, jobs=1, map_trials=1, map_inclinations=(50, 70), map_speeds=(0, 3),
-                  low_inclinations=(10,),
+                  low_inclinations=(10,), ablations=False,
                   rotorpy_trials=1, rotorpy_methods=("ow+tr",), rotorpy_winds=(0.0,), sensitivity_trials=2,
                   diag_trials=2, diag_methods=("ow+tr", "ow+at"), plant_diag_trials=1, rotorpy_diag_trials=0),
 }
@@ -657,6 +658,11 @@ def run_study(cfg: StudyConfig, out: str) -> dict[str, Any]:
     elif cfg.rotorpy_trials > 0:
         R["rotorpy_skipped"] = "rotorpy is not installed (pip install 'lodwlib[rotorpy]')"
 
+    if cfg.ablations:
+        t0 = time.perf_counter()
+        R["ablations"] = run_ablations(cfg, R)
+        wall["ablations"] = time.perf_counter() - t0
+
     # sensitivity: a control timing choice, identical for every method (not the frozen scenario)
     if cfg.sensitivity_trials > 0:
         t0 = time.perf_counter()
@@ -671,6 +677,50 @@ def run_study(cfg: StudyConfig, out: str) -> dict[str, Any]:
     run_diagnostics(cfg, R)
     wall["total"] = time.perf_counter() - t_all
     return R
+
+
+#: Ablations of the disturbance observer's use in the attitude stage: (method, Scenario changes, label).
+ABLATIONS = (
+    ("ow+tr", {"regulator_disturbance": False}, "OW+TR, paper model (no disturbance in TR)"),
+    ("ow+at", {"at_feedforward": True}, "OW+AT + feedforward f_p - m d.b3"),
+)
+
+
+def run_ablations(cfg: StudyConfig, R: dict[str, Any]) -> dict[str, Any]:
+    """:data:`ABLATIONS` on the sagittal plant and on RotorPy (wind 0), paired with the study's trials."""
+    out: dict[str, Any] = {}
+    blocks = [("sagittal", cfg.trials, R.get("sagittal_outcomes", {}))]
+    if rotorpy_available() and "0" in R.get("rotorpy", {}):
+        blocks.append(("rotorpy", cfg.rotorpy_trials, R["rotorpy"]["0"]["outcomes"]))
+    for plant, n, base in blocks:
+        rows = []
+        for method, changes, label in ABLATIONS:
+            if method not in base or "ow+tr" not in base:
+                continue
+            log(f"Ablation [{plant}]: {label}, {n} trials")
+            r = run_trials(method, Scenario(**changes), trials=n, seed=cfg.seed, jobs=cfg.jobs, plant=plant)
+            got = outcomes(r)
+            rows.append({"method": method, "changes": changes, "label": label, "summary": summarize(r),
+                         "vs_" + method: mcnemar(got, base[method]), "vs_ow+tr": mcnemar(got, base["ow+tr"])})
+        out[plant] = rows
+    return out
+
+
+def ablation_rows(rows: list[dict[str, Any]], base: dict[str, Any]) -> list[str]:
+    """Markdown table of one plant's ablations beside the study's rows."""
+    L = ["| variant | success | Wilson 95 % | vs the same method as studied | vs OW+TR |", "|---|---|---|---|---|"]
+    for m in ("ow+tr", "ow+at"):
+        if m in base:
+            b = base[m]
+            L.append(f"| {m.upper()} (as studied) | {b['successes']}/{b['trials']} = {100 * b['success_rate']:.1f} % | "
+                     f"{100 * b['ci95'][0]:.1f}-{100 * b['ci95'][1]:.1f} | | |")
+    for row in rows:
+        s, t1, t2 = row["summary"], row["vs_" + row["method"]], row["vs_ow+tr"]
+        L.append(f"| {row['label']} | {s['successes']}/{s['trials']} = {100 * s['success_rate']:.1f} % | "
+                 f"{100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} | "
+                 f"{t1['a_only']} won, {t1['b_only']} lost, p = {t1['p_value']:.2g} | "
+                 f"{t2['a_only']} won, {t2['b_only']} lost, p = {t2['p_value']:.2g} |")
+    return L
 
 
 #: The diagnostics that patch the simulation inside the worker: (kind, plant, methods).
@@ -936,6 +986,22 @@ def render_markdown(R: dict[str, Any]) -> str:
     elif R.get("rotorpy_skipped"):
         add(f"RotorPy: skipped ({R['rotorpy_skipped']}).")
         add("")
+
+    if R.get("ablations"):
+        add("## Ablations: the disturbance estimate in the attitude stage")
+        add("")
+        add("Every method's tracking controller subtracts the disturbance observer's estimate `d` (drag, wind). "
+            "In the attitude stage TR's model also holds `d` constant over its horizon, while the paper's AT "
+            "(`f = f_p`) cannot use it. Two variants, paired with the study's trials (`Scenario` flags, nothing "
+            "else changed): TR without `d` in its model (the paper's model), and AT that cancels `d` along the "
+            "body axis. Wins and losses are trials where only the variant, or only the compared row, succeeded.")
+        add("")
+        bases = {"sagittal": R["sagittal"], "rotorpy": R.get("rotorpy", {}).get("0", {}).get("summaries", {})}
+        for plant, rows in R["ablations"].items():
+            add(f"### {'Sagittal plant' if plant == 'sagittal' else 'RotorPy, wind 0 m/s'}")
+            add("")
+            L.extend(ablation_rows(rows, bases[plant]))
+            add("")
 
     add(render_caveats(R))
     return "\n".join(L) + "\n"

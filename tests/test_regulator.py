@@ -71,8 +71,8 @@ def _ruckig_trajectory(x0: np.ndarray, xT: np.ndarray, T: float, t0: float) -> T
 # thrust_problem
 # --------------------------------------------------------------------------------------------------
 
-def _simulate_untransformed(x, phi0, omega, T, m, f_p, schedule, cuts):
-    """``y'' = -(f/m) sin phi, z'' = (f/m) cos phi - g`` with ``f = f_p + f_o``, piecewise solve_ivp.
+def _simulate_untransformed(x, phi0, omega, T, m, f_p, schedule, cuts, d=(0.0, 0.0, 0.0)):
+    """``y'' = -(f/m) sin phi + d_y, z'' = (f/m) cos phi - g + d_z`` with ``f = f_p + f_o``, piecewise solve_ivp.
 
     Returns ``[y, v_y, z, v_z]`` at ``T``; the pieces are split at the switches and at ``cuts``
     (where ``f_p`` has kinks), so that every piece is smooth.
@@ -87,7 +87,7 @@ def _simulate_untransformed(x, phi0, omega, T, m, f_p, schedule, cuts):
         def rhs(t, X, fo=fo):
             f = float(f_p(np.array([t]))[0]) + fo
             ph = phi0 + omega * t
-            return [X[2], X[3], -f * math.sin(ph) / m, f * math.cos(ph) / m - GRAVITY]
+            return [X[2], X[3], -f * math.sin(ph) / m + d[1], f * math.cos(ph) / m - GRAVITY + d[2]]
 
         s = solve_ivp(rhs, (a, b), s, rtol=1e-10, atol=1e-12).y[:, -1]
     return np.array([s[0], s[2], s[1], s[3]])
@@ -121,10 +121,13 @@ def _random_f_p(rng: np.random.Generator, m: float, T: float):
 
 
 def test_thrust_problem_against_brute_force() -> None:
-    """``schedule.terminal - x_target`` is the simulated untransformed terminal error (>= 20 problems)."""
+    """``schedule.terminal - x_target`` is the simulated untransformed terminal error (>= 20 problems).
+
+    Half of the problems have a constant external acceleration ``d`` (the disturbance option).
+    """
     rng = np.random.default_rng(11)
     n_traj = 0
-    for _ in range(24):
+    for i in range(24):
         m = rng.uniform(0.5, 2.0)
         T = rng.uniform(0.1, 0.6)
         phi0, omega = rng.uniform(-0.3, 0.6), rng.uniform(-1.0, 5.0)
@@ -132,11 +135,13 @@ def test_thrust_problem_against_brute_force() -> None:
         n_traj += cuts.size > 0
         x = rng.normal(0, 1, 9)
         target = rng.normal(0, 1, 9)
-        x0, xt = thrust_problem(x, target, phi0, omega, T, m, f_p, breakpoints=cuts if cuts.size else None)
+        d = rng.normal(0, 2, 3) if i % 2 else None
+        x0, xt = thrust_problem(x, target, phi0, omega, T, m, f_p, breakpoints=cuts if cuts.size else None,
+                                disturbance=d)
         np.testing.assert_array_equal(x0, [x[1], x[4], x[2], x[5]])
         sched = solve_switching_times(x0, xt, phi0, omega, T, m, -rng.uniform(0.5, 5), rng.uniform(0.5, 5))
         assert len(sched.switch_times) == 4
-        sim = _simulate_untransformed(x, phi0, omega, T, m, f_p, sched, cuts)
+        sim = _simulate_untransformed(x, phi0, omega, T, m, f_p, sched, cuts, np.zeros(3) if d is None else d)
         want = sim - np.array([target[1], target[4], target[2], target[5]])
         np.testing.assert_allclose(sched.terminal - xt, want, rtol=0, atol=BRUTE_TOL)
     assert 5 <= n_traj <= 19  # both kinds of f_p were drawn
@@ -175,6 +180,8 @@ def test_thrust_problem_validates_inputs() -> None:
             thrust_problem(**{**ok, name: value})
     with pytest.raises(InvalidInputError, match="breakpoints"):
         thrust_problem(**ok, breakpoints=[0.1, np.nan])
+    with pytest.raises(InvalidInputError, match="disturbance"):
+        thrust_problem(**ok, disturbance=[0.0, 1.0])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -300,6 +307,39 @@ def test_regulated_command_is_consistent() -> None:
         assert -3.0 <= cmd.f_o <= 3.0
 
 
+def test_lead_and_disturbance_enter_the_model() -> None:
+    """With ``thrust_lead`` L and a disturbance d, the schedule's cost is the Gamma-weighted squared
+    terminal error of a brute-force simulation of ``f = f_p(t + L + tau) + f_o(tau)`` plus d."""
+    rng = np.random.default_rng(8)
+    w = np.array([1.0, 2.0, 3.0, 0.5])
+    for seed in range(4):
+        surf, traj, x, roll = _setup(seed)
+        t = traj.start_time + 0.1 * traj.duration
+        lead = rng.uniform(0.03, 0.1)
+        d = rng.normal(0, 1.5, 3)
+        reg = ThrustRegulator(1.0, -3.0, 3.0, weights=tuple(w), thrust_lead=lead)
+        cmd = reg.command(t, traj.state_at(t), roll, None, Plan(traj), surf, disturbance=d)
+        assert cmd.status is RegulatorStatus.REGULATED, cmd.reason
+        a = traj.sample(t + lead)[2]
+        assert cmd.f_p == pytest.approx(math.hypot(a[1], a[2] + GRAVITY), rel=1e-12)
+        omega_bar = (surf.inclination - _roll_of(traj.sample(t)[2])) / (traj.end_time - t)
+        T = cmd.horizon
+
+        def f_p(tau, t=t, lead=lead, traj=traj, reg=reg):
+            return reg.planned_thrust(traj, t + lead + tau)
+
+        sim = _simulate_untransformed(traj.state_at(t), roll, omega_bar, T, 1.0, f_p, cmd.schedule,
+                                      traj.knots - t - lead, d)
+        xT = terminal_state(*surf.state_at(t + T), surf.inclination)
+        err = sim - np.array([xT[1], xT[4], xT[2], xT[5]])
+        assert cmd.schedule.cost == pytest.approx(float(w @ err**2), rel=1e-6, abs=1e-10)
+        # the disturbance changes the answer (it is not ignored)
+        plain = reg.command(t, traj.state_at(t), roll, None, Plan(traj), surf).schedule
+        assert not np.allclose(plain.terminal, cmd.schedule.terminal)
+    bad = reg.command(t, traj.state_at(t), roll, None, Plan(traj), surf, disturbance=[np.nan, 0, 0])
+    assert bad.status is RegulatorStatus.INVALID_INPUT and "disturbance" in bad.reason
+
+
 def test_clipping_keeps_total_thrust_in_range() -> None:
     """With wide f_o bounds and a low max_thrust, f_p + f_o stays in [0, max_thrust] over the whole horizon."""
     rng = np.random.default_rng(7)
@@ -345,6 +385,13 @@ def test_no_horizon_statuses() -> None:
         cmd = reg.command(traj.start_time, x, r, 0.0, Plan(traj), surf)
         assert cmd.status is RegulatorStatus.NO_HORIZON and cmd.f_o == 0.0 and cmd.thrust == cmd.f_p
         assert cmd.horizon <= 0.0
+    # a horizon at or below min_horizon (a loop's control period): no horizon either
+    t_late = traj.start_time + 0.9 * traj.duration
+    late = reg.command(t_late, traj.state_at(t_late), _roll_of(traj.sample(t_late)[2]), 0.0, Plan(traj), surf)
+    assert late.status is RegulatorStatus.REGULATED and 0.0 < late.horizon
+    held = ThrustRegulator(1.0, -3.0, 3.0, min_horizon=late.horizon * 1.01).command(
+        t_late, traj.state_at(t_late), _roll_of(traj.sample(t_late)[2]), 0.0, Plan(traj), surf)
+    assert held.status is RegulatorStatus.NO_HORIZON and held.f_o == 0.0 and held.horizon == late.horizon
     # past the end of the plan (and closer to it than MIN_REMAINING_PLAN): omega_bar undefined
     for t in (traj.end_time + 0.1, traj.end_time - 0.5 * MIN_REMAINING_PLAN):
         cmd = reg.command(t, x, roll, 0.0, Plan(traj), surf)

@@ -169,7 +169,8 @@ def test_methods_and_scenario_validation() -> None:
     assert resolve_method("ow") == "ow+at" and resolve_method("te") == "te+at"
     with pytest.raises(InvalidInputError):
         resolve_method("fast")
-    for bad in ({"inclination_deg": 95}, {"substeps": 5}, {"detect_noise": -1}, {"speed": math.nan}):
+    for bad in ({"inclination_deg": 95}, {"substeps": 5}, {"detect_noise": -1}, {"speed": math.nan},
+                {"regulator_disturbance": 1}, {"at_feedforward": "yes"}):
         with pytest.raises(InvalidInputError):
             Scenario(**bad)
     assert Scenario.from_dict(Scenario().to_dict()) == Scenario()
@@ -188,6 +189,16 @@ def test_trial_is_deterministic_and_paired(library: Library) -> None:
     n = 40  # following mode (before the manoeuvre) is the same for every method
     np.testing.assert_array_equal(np.array(log_ow.surface[:n]), np.array(log_te.surface[:n]))
     np.testing.assert_array_equal(np.array(log_ow.quad[:n]), np.array(log_te.quad[:n]))
+
+
+def test_ablation_flags_change_only_their_method(library: Library) -> None:
+    """``at_feedforward`` changes AT's flight, not TR's; ``regulator_disturbance`` TR's, not AT's (in wind)."""
+    sc, ff, plain = Scenario(wind=3.0), Scenario(wind=3.0, at_feedforward=True), \
+        Scenario(wind=3.0, regulator_disturbance=False)
+    assert run_trial("ow+tr", ff, 0, 1, library) == run_trial("ow+tr", sc, 0, 1, library)
+    assert run_trial("ow+at", plain, 0, 1, library) == run_trial("ow+at", sc, 0, 1, library)
+    assert run_trial("ow+at", ff, 0, 1, library).impact != run_trial("ow+at", sc, 0, 1, library).impact
+    assert run_trial("ow+tr", plain, 0, 1, library).impact != run_trial("ow+tr", sc, 0, 1, library).impact
 
 
 def test_trial_verdicts_follow_the_success_box(library: Library) -> None:

@@ -80,7 +80,13 @@ class Scenario(_Settings):
         Position-velocity tracking gains (feedback plus the planned acceleration).
     disturbance_time_constant : s
         Low-pass time constant of the disturbance observer (external acceleration: drag, wind)
-        that the tracking controller compensates.
+        that the tracking controller compensates, for every method.
+    regulator_disturbance : bool
+        TR's model includes the observer's estimate (held constant over its horizon); ``False``
+        is the paper's model without it (an ablation).  AT has no model: ``f = f_p``.
+    at_feedforward : bool
+        Ablation: AT's thrust also cancels the estimate along the body axis,
+        ``f = f_p - m d.b3`` (default ``False``: the paper's AT).
     attitude_lead : s
         The planned acceleration (tracking) and roll (attitude stage) are commanded this much
         ahead, plus half a control period (the command is held over the period): the lag of a PD
@@ -110,6 +116,8 @@ class Scenario(_Settings):
     tracking_kd: float = 8.0
     attitude_lead: float = 0.07
     disturbance_time_constant: float = 0.1
+    regulator_disturbance: bool = True
+    at_feedforward: bool = False
     regulation_bound: float = 0.3
 
     _table: ClassVar[str] = "scenario"
@@ -139,6 +147,9 @@ class Scenario(_Settings):
                                                               "disturbance_time_constant", 10.0))
         s(self, "attitude_lead", as_finite_float(self.attitude_lead, "attitude_lead", 0.0, 1.0))
         s(self, "regulation_bound", as_positive_float(self.regulation_bound, "regulation_bound", 1.0))
+        for name in ("regulator_disturbance", "at_feedforward"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidInputError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
     @property
     def inclination(self) -> float:

@@ -18,7 +18,9 @@ Stages (the same gains, limits and ``T_eps`` for every method):
   feedback; the thrust is the planned ``f_p`` (AT) plus, for TR, the
   :class:`~lodwlib.ThrustRegulator`'s compensation ``f_o``.  Roll and ``f_p`` are
   sampled at the same led time (like thrust and roll of the tracking stage, which
-  both come from one ``a_cmd``).
+  both come from one ``a_cmd``); the regulator is told that lead (``thrust_lead``),
+  the observer's ``d`` (unless ``Scenario.regulator_disturbance`` is off) and the
+  control period as its shortest horizon (``min_horizon``).
 
 Impact is the first crossing of the surface plane by the contact point (``l``
 below the centroid along the body axis), found at the integration rate and
@@ -98,13 +100,17 @@ class TrialLog:
 
 
 def make_plant(name: str, rng: np.random.Generator) -> Plant:
-    """The plant by name (``"sagittal"`` or ``"rotorpy"``, the latter needs ``lodwlib[rotorpy]``)."""
+    """The plant by name (``"sagittal"`` or ``"rotorpy"``, the latter needs ``lodwlib[rotorpy]``).
+
+    RotorPy's rotor-speed noise (if the vehicle has any) is seeded by a child of ``rng``
+    (``rng.spawn``: it does not advance ``rng``'s own stream, the car's).
+    """
     if name == "sagittal":
         return SagittalPlant()
     if name == "rotorpy":
         from .rotorpy_plant import RotorPyPlant
 
-        return RotorPyPlant()
+        return RotorPyPlant(seed=rng.spawn(1)[0])
     raise InvalidInputError(f"plant must be 'sagittal' or 'rotorpy', got {name!r}")
 
 
@@ -165,13 +171,14 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     planner = Planner(library, method="te" if method.startswith("te") else "ow",
                       settings=PlannerSettings(time_budget=None))
     regulated = method in ("ow+tr", "te+tr", "oracle")
-    reg = ThrustRegulator(m, -sc.regulation_bound * m * GRAVITY, sc.regulation_bound * m * GRAVITY,
-                          control_period=sc.period, max_thrust=library.spec.limits.thrust_to_weight * m * GRAVITY,
-                          scan=scan, method="tr" if regulated else "at")
-    offset = np.array([0.0, -sc.start_behind, sc.start_above])
-    quad.reset(car.position + offset, car.velocity, 0.0, m * GRAVITY)
     dt, period = sc.dt, sc.period
     lead = 0.5 * period + sc.attitude_lead  # the command is held over the period and the attitude loop lags
+    reg = ThrustRegulator(m, -sc.regulation_bound * m * GRAVITY, sc.regulation_bound * m * GRAVITY,
+                          control_period=sc.period, max_thrust=library.spec.limits.thrust_to_weight * m * GRAVITY,
+                          scan=scan, method="tr" if regulated else "at", thrust_lead=lead,
+                          min_horizon=period)
+    offset = np.array([0.0, -sc.start_behind, sc.start_above])
+    quad.reset(car.position + offset, car.velocity, 0.0, m * GRAVITY)
     t = 0.0
     started = abs(sc.speed) < sc.slow_speed
     t_start = 0.0 if started else math.nan
@@ -216,11 +223,14 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             if res.trajectory is None:  # HOLD: keep following
                 thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3), dist)
             elif attitude:
-                # roll and planned thrust f_p of the plan at the same (led) time; TR adds its f_o
+                # roll and planned thrust f_p of the plan at the same (led) time; TR adds its f_o,
+                # predicted with that f_p and the observed disturbance
                 a = res.trajectory.sample(t + lead)[2]
                 roll = math.atan2(-a[1], a[2] + GRAVITY)
-                f_o = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf).f_o
-                thrust = float(reg.planned_thrust(res.trajectory, t + lead)) + f_o
+                thrust = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf,
+                                     disturbance=dist if sc.regulator_disturbance else None).thrust
+                if sc.at_feedforward and not regulated:  # ablation: cancel d along the body axis
+                    thrust = max(0.0, thrust - m * float(dist @ st.body_axis))
             else:
                 # feedforward: the planned acceleration `lead` ahead (held command, attitude-loop lag)
                 p_ref, v_ref, _, _ = res.trajectory.sample(t)
