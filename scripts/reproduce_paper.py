@@ -1082,11 +1082,10 @@ def render_caveats(R: dict[str, Any]) -> str:
         n = next(iter(s0.values()))["trials"]
         base = nd["baseline"]
         add("")
-        add("2. **Uncompensated drag.** The sagittal plant has a linear drag of "
-            "0.05 kg/s (about 0.3 m/s^2 at the 6-7 m/s of the approach); neither the feedforward nor the "
-            "attitude stage knows it, and the PD tracking (kp 16) leaves a steady lag of about 2 cm, which the "
-            "attitude stage (no position feedback) carries into the terminal window. For OW+TR this is the largest "
-            "limit identified. Diagnostic, same trials "
+        add("2. **Drag.** The sagittal plant has a linear drag of "
+            "0.05 kg/s (about 0.3 m/s^2 at the 6-7 m/s of the approach). Every method's tracking subtracts the "
+            "disturbance observer's estimate of it; in the attitude stage (no position feedback) only TR's model "
+            "uses the estimate, and AT flies `f_p` open loop. Diagnostic, same trials "
             f"(the first {n}), the same controllers, the plant swapped for `SagittalParams(drag=0)`: "
             + "; ".join(f"{m.upper()} {s0[m]['successes']}/{n} without drag vs {base[m]}/{n} with "
                         f"(McNemar p = {nd['mcnemar_vs_plant'][m]['p_value']:.2g})" if m in base
@@ -1133,8 +1132,7 @@ def render_caveats(R: dict[str, Any]) -> str:
             "white offset out, and the car's nominal velocity would be a better prediction than either. By "
             "construction the oracle is therefore not the best possible prediction (its effect was not isolated "
             f"here).{spread} Oracle {100 * orc['success_rate']:.1f} % vs OW+TR {100 * owtr['success_rate']:.1f} % "
-            "(McNemar above). Removing the plant's drag (caveat 2) gains far more than the oracle's information "
-            "does: what is left to OW+TR is mostly the execution of the approach, not the planner's information.")
+            "(McNemar above).")
     rp = R.get("rotorpy", {})
     if rp:
         rates = "; ".join(f"wind {w} m/s: " + ", ".join(f"{m.upper()} {b['summaries'][m]['successes']}/"
@@ -1147,10 +1145,10 @@ def render_caveats(R: dict[str, Any]) -> str:
             sg = lg["ow+tr"]
             ev += (f" Logged OW+TR trials ({lr['trials']}): the attitude stage starts as on the sagittal plant "
                    f"(contact point {100 * lr['d_attitude']['mean']:.0f} cm outside the plane, sagittal "
-                   f"{100 * sg['d_attitude']['mean']:.0f} cm), but when the plan ends it is still "
+                   f"{100 * sg['d_attitude']['mean']:.0f} cm); when the plan ends it is "
                    f"{100 * lr['d_plan_end']['mean']:.1f} cm outside (sagittal {100 * sg['d_plan_end']['mean']:.1f}) "
-                   f"and approaching at only {-lr['vn_plan_end']['mean']:.2f} m/s along the normal (planned "
-                   f"1.25; sagittal {-sg['vn_plan_end']['mean']:.2f}): the drag has eaten the approach speed")
+                   f"and approaching at {-lr['vn_plan_end']['mean']:.2f} m/s along the normal (planned "
+                   f"1.25; sagittal {-sg['vn_plan_end']['mean']:.2f})")
             if lr.get("untouched_closest_d"):
                 ev += (f", and the ones that never touched came no closer than "
                        f"{100 * lr['untouched_closest_d']['min']:.0f}-{100 * lr['untouched_closest_d']['max']:.0f} cm")
@@ -1163,12 +1161,14 @@ def render_caveats(R: dict[str, Any]) -> str:
                           f"{na['mcnemar_vs_plant'][m]['p_value']:.2g})" if m in na["baseline"] else "")
                        for m, s in na["summaries"].items()) + ".")
         add("")
-        add(f"6. **RotorPy: the controllers do not compensate RotorPy's aerodynamics.** Results: {rates}. "
+        add(f"6. **RotorPy: drag is the dominant disturbance.** Results: {rates}. "
             "RotorPy's Hummingbird has about 0.46 m/s^2 of horizontal drag per m/s of airspeed (9 times the "
-            "sagittal plant's), and the approach flies at 6-7 m/s airspeed even without wind: about 3 m/s^2 "
-            "that neither the feedforward nor the attitude stage (no position feedback) accounts for." + ev +
-            " The issue asks that the results hold on this third-party model: they do not, and the reason is "
-            "the shared controller (no drag model, no integral action), not the planners or the regulator.")
+            "sagittal plant's), and the approach flies at 6-7 m/s airspeed even without wind: about 3 m/s^2. "
+            "The disturbance observer takes it out of the tracking stage for every method (without the observer "
+            "every method failed on RotorPy, 0/50 at both winds, in the study of commit `8d8fbf1`). In the "
+            "attitude stage, the last ~0.25 s without position feedback, AT flies the plan's `f_p` open loop and "
+            "loses approach speed to the drag, while TR's model includes the estimate: the ablations above "
+            "separate the two (TR without the estimate; AT with it fed forward)." + ev)
     sens = R.get("sensitivity_attitude_lead_0")
     if sens:
         ss = sens["summaries"]
@@ -1191,13 +1191,16 @@ def render_caveats(R: dict[str, Any]) -> str:
             f"{100 * tw['touch_max_d']:.0f} cm at 70 deg) and the terminal attitude is closer to hover. The start rule "
             "(manoeuvre at 80 % of the nominal speed, at once below 0.5 m/s) and the 10 m start distance are the "
             "frozen scenario's in every cell." + low_incl_text(R["maps"]))
-    add("")
-    add("9. **Minor, found on the way.** (a) `wilson_interval(0, n)` returns a tiny positive lower bound instead of 0 "
-        "(5.6e-17 at n = 3, 4.3e-19 at n = 500: rounding in `centre - half`, which `max(0, ...)` does not catch), "
-        "so `ci95[0] <= success_rate` is false at zero successes. (b) `make_plant(name, rng)` ignores `rng` and "
-        "builds `RotorPyPlant()` without a seed: harmless for the Hummingbird (`motor_noise` 0), "
-        "but a vehicle with rotor-speed noise would make "
-        "RotorPy trials neither reproducible nor paired.")
+    tt, ta = sag.get("te+tr"), sag.get("te+at")
+    if tt and ta and tt["success_rate"] < ta["success_rate"]:
+        ground = tt["failures_by_reason"].get("hit the ground", 0)
+        add("")
+        add(f"9. **Thrust regulation hurts the TE planner.** TE+TR {100 * tt['success_rate']:.1f} % against TE+AT "
+            f"{100 * ta['success_rate']:.1f} % (McNemar above); {ground} of TE+TR's failures are `hit the ground`, "
+            "i.e. short of the plane. Not investigated; a plausible cause, untested: about 30 % of TE's steps keep "
+            "the last trajectory (`KEPT`, `docs/planner.md`), whose end no longer matches the predicted surface, "
+            "and the regulator then drives towards eq. (1) for the prediction with a roll and `f_p` planned for "
+            "another rendezvous.")
     add("")
     add("### What the simulation does not model")
     add("")

@@ -11,13 +11,14 @@ from .plant import Plant, PlantState, SagittalParams, SagittalPlant
 from .runner import outcomes, run_trials
 from .scenario import METHOD_ALIASES, METHODS, PLANTS, SUCCESS_BOX, Scenario, resolve_method
 from .stats import mcnemar, summarize, wilson_interval
-from .trial import TrialLog, TrialResult, run_trial
+from .trial import DisturbanceObserver, TrialLog, TrialResult, run_trial
 
 __all__ = [
     "METHODS",
     "METHOD_ALIASES",
     "PLANTS",
     "SUCCESS_BOX",
+    "DisturbanceObserver",
     "Plant",
     "PlantState",
     "SagittalParams",

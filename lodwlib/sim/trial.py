@@ -128,8 +128,9 @@ class DisturbanceObserver:
     """The external acceleration (drag, wind): measured acceleration minus the thrust's, low-passed.
 
     ``d = a - (f/m) b3 + g e3``, filtered with a first-order lag of ``time_constant`` (s) at the
-    control ``period`` (s).  The tracking controller subtracts it from its command, so the
-    unmodelled drag of the plant does not build a lag behind the plan.
+    control ``period`` (s).  The tracking controller of every method subtracts it from its
+    command, so the unmodelled drag of the plant does not build a lag behind the plan; TR's model
+    holds it constant over its horizon (unless ``Scenario.regulator_disturbance`` is off).
     """
 
     def __init__(self, time_constant: float, period: float) -> None:
