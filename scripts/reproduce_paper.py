@@ -1197,10 +1197,13 @@ def render_caveats(R: dict[str, Any]) -> str:
         add("")
         add(f"9. **Thrust regulation hurts the TE planner.** TE+TR {100 * tt['success_rate']:.1f} % against TE+AT "
             f"{100 * ta['success_rate']:.1f} % (McNemar above); {ground} of TE+TR's failures are `hit the ground`, "
-            "i.e. short of the plane. Not investigated; a plausible cause, untested: about 30 % of TE's steps keep "
-            "the last trajectory (`KEPT`, `docs/planner.md`), whose end no longer matches the predicted surface, "
-            "and the regulator then drives towards eq. (1) for the prediction with a roll and `f_p` planned for "
-            "another rendezvous.")
+            "i.e. short of the plane: TR adds thrust along the body axis for most of TE's attitude stage. Its "
+            "cause is open. Scratch runs (300 paired trials, `scripts/scratch/`, `docs/simulation.md`) ruled out "
+            "three suspects: the "
+            "disturbance estimate (TE+TR without it 230/300, with it 231/300), the regulator's linear roll model and "
+            "its solver (a variant on the plan's own roll, by bounded least squares: 234/300), and a stale plan (on "
+            "40 trials the plan's end differs from eq. (1) for the current prediction alike for OW and TE, std "
+            "6-7 cm and 10-11 cm/s, mean at most 1.2 cm and cm/s).")
     add("")
     add("### What the simulation does not model")
     add("")
