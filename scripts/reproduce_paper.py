@@ -1203,7 +1203,8 @@ def render_caveats(R: dict[str, Any]) -> str:
             "disturbance estimate (TE+TR without it 230/300, with it 231/300), the regulator's linear roll model and "
             "its solver (a variant on the plan's own roll, by bounded least squares: 234/300), and a stale plan (on "
             "40 trials the plan's end differs from eq. (1) for the current prediction alike for OW and TE, std "
-            "6-7 cm and 10-11 cm/s, mean at most 1.2 cm and cm/s).")
+            "6-7 cm and 10-11 cm/s, mean at most 1.2 cm and cm/s). The model's timing of `f_p` explains part of it: "
+            "delaying the model's `f_p` by the motor lag plus half a period gave TE+TR 248/300.")
     add("")
     add("### What the simulation does not model")
     add("")
