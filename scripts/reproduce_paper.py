@@ -697,8 +697,7 @@ def run_ablations(cfg: StudyConfig, R: dict[str, Any]) -> dict[str, Any]:
         for method, changes, label in ABLATIONS:
             if method not in base or "ow+tr" not in base:
                 continue
-            log(f"Ablation [{plant}]: {label}, {n} trials")
-            r = run_trials(method, Scenario(**changes), trials=n, seed=cfg.seed, jobs=cfg.jobs, plant=plant)
+            r = run_methods([method], Scenario(**changes), n, cfg, plant, f"ablation {plant}: {label}")[method]
             got = outcomes(r)
             rows.append({"method": method, "changes": changes, "label": label, "summary": summarize(r),
                          "vs_" + method: mcnemar(got, base[method]), "vs_ow+tr": mcnemar(got, base["ow+tr"])})

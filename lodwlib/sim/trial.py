@@ -124,6 +124,10 @@ def make_wind(plant: str, mean: float, seed: int) -> Callable[[float], np.ndarra
     return lambda t: wind_at(mean, t, phases)
 
 
+#: ``g e3`` (m/s^2), added back to the measured acceleration by :class:`DisturbanceObserver`.
+_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY])
+
+
 class DisturbanceObserver:
     """The external acceleration (drag, wind): measured acceleration minus the thrust's, low-passed.
 
@@ -139,7 +143,7 @@ class DisturbanceObserver:
 
     def update(self, st: PlantState, mass: float) -> np.ndarray:
         """Fuse one measurement; returns the current estimate (3,) m/s^2."""
-        measured = st.acceleration - st.thrust / mass * st.body_axis + np.array([0.0, 0.0, GRAVITY])
+        measured = st.acceleration - st.thrust / mass * st.body_axis + _GRAVITY_UP
         self.estimate = (1.0 - self.alpha) * self.estimate + self.alpha * measured
         return self.estimate
 
