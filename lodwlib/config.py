@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
-_T = TypeVar("_T", bound="_Settings")
+_T = TypeVar("_T", bound="SettingsBase")
 
 
 def _tuple(value: Any, name: str, n: int | None = 3) -> tuple[float, ...]:
@@ -47,7 +47,7 @@ def _tuple(value: Any, name: str, n: int | None = 3) -> tuple[float, ...]:
     return tuple(float(x) for x in arr)
 
 
-class _Settings:
+class SettingsBase:
     """Shared dict/TOML conversion for the settings dataclasses."""
 
     _table: ClassVar[str]
@@ -77,7 +77,7 @@ class _Settings:
 
 
 @dataclass(frozen=True)
-class VehicleLimits(_Settings):
+class VehicleLimits(SettingsBase):
     """Kinodynamic and geometric limits of the quadrotor (Definition 1's F and G).
 
     Parameters
@@ -167,7 +167,7 @@ class VehicleLimits(_Settings):
 
 
 @dataclass(frozen=True)
-class Uncertainty(_Settings):
+class Uncertainty(SettingsBase):
     """Gaussian uncertainty of the predicted target and of tracking (standard deviations).
 
     Parameters
@@ -240,7 +240,7 @@ class Uncertainty(_Settings):
         return cls((0.0,) * 3, (0.0,) * 3, (0.0,) * 9)
 
 
-def _grid(value: Any, name: str) -> tuple[float, ...]:
+def grid_values(value: Any, name: str) -> tuple[float, ...]:
     out = _tuple(value, name, None)
     if len(set(out)) != len(out):
         raise InvalidInputError(f"{name} must not repeat values, got {out}")
@@ -248,7 +248,7 @@ def _grid(value: Any, name: str) -> tuple[float, ...]:
 
 
 @dataclass(frozen=True)
-class ScanSpec(_Settings):
+class ScanSpec(SettingsBase):
     """Settings of Algorithm 1 (the LODW search) and of the terminal state (eq. 1).
 
     Parameters
@@ -306,10 +306,10 @@ class ScanSpec(_Settings):
             raise InvalidInputError(f"n_waypoints must be an integer in [1, 50], got {n!r}")
         s(self, "n_waypoints", int(n))
         for name in ("hover_dx", "hover_dy", "hover_dz"):
-            s(self, name, _grid(getattr(self, name), name))
+            s(self, name, grid_values(getattr(self, name), name))
         s(self, "min_normal_distance", as_finite_float(self.min_normal_distance, "min_normal_distance", 0.0))
         s(self, "hover_relative_velocity", _tuple(self.hover_relative_velocity, "hover_relative_velocity"))
-        s(self, "duration_factors", _grid(self.duration_factors, "duration_factors"))
+        s(self, "duration_factors", grid_values(self.duration_factors, "duration_factors"))
         if self.duration_factors[0] < 1.0:
             raise InvalidInputError(f"duration_factors must be >= 1, got {self.duration_factors}")
         s(self, "normal_speed", as_finite_float(self.normal_speed, "normal_speed"))
@@ -333,7 +333,7 @@ def resolve(value: _T | None, cls: type[_T], name: str) -> _T:
     return value
 
 
-_SECTIONS: dict[str, type[_Settings]] = {
+_SECTIONS: dict[str, type[SettingsBase]] = {
     "limits": VehicleLimits,
     "uncertainty": Uncertainty,
     "scan": ScanSpec,
@@ -347,7 +347,7 @@ def write_toml(path: str | os.PathLike[str], tables: Mapping[str, Mapping[str, A
         fh.write(text)
 
 
-def save_config(path: str | os.PathLike[str], *settings: _Settings, header: str = "") -> None:
+def save_config(path: str | os.PathLike[str], *settings: SettingsBase, header: str = "") -> None:
     """Write settings objects to a TOML file, one table each (atomically)."""
     write_toml(path, {type(s)._table: s.to_dict() for s in settings}, header)
 

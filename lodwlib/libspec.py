@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ScanSpec, Uncertainty, VehicleLimits, _grid, load_config, resolve, write_toml
+from .config import ScanSpec, Uncertainty, VehicleLimits, grid_values, load_config, resolve, write_toml
 from .constants import HEIGHT_LIMIT
 from .errors import InvalidInputError
 
@@ -52,7 +52,7 @@ def _deg(*values: float) -> tuple[float, ...]:
 
 
 def _axis(value: Any, name: str) -> tuple[float, ...]:
-    out = _grid(value, name)
+    out = grid_values(value, name)
     if name == "inclination" and not (0.0 <= out[0] and out[-1] <= math.pi / 2):
         raise InvalidInputError(f"inclination values must be in [0, pi/2] rad, got {out}")
     if name == "height" and not all(-HEIGHT_LIMIT <= h <= HEIGHT_LIMIT for h in out):

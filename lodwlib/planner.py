@@ -55,7 +55,7 @@ import numpy as np
 
 from . import _ruckig
 from ._validation import as_finite_float, as_positive_float
-from .config import VehicleLimits, _Settings, resolve
+from .config import SettingsBase, VehicleLimits, resolve
 from .constants import DURATION_TOL
 from .dynamics import shift_waypoints_unchecked, terminal_state_unchecked, transition_matrix
 from .errors import InvalidInputError, LodwError
@@ -93,7 +93,7 @@ class PlanStatus(enum.StrEnum):
 
 
 @dataclass(frozen=True)
-class PlannerSettings(_Settings):
+class PlannerSettings(SettingsBase):
     """Parameters of Algorithm 2.
 
     Parameters

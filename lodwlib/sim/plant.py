@@ -20,7 +20,7 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from .._validation import as_finite_float, as_positive_float
-from ..config import _Settings
+from ..config import SettingsBase
 from ..constants import GRAVITY
 
 __all__ = ["Plant", "PlantState", "SagittalParams", "SagittalPlant"]
@@ -74,7 +74,7 @@ class Plant(Protocol):
 
 
 @dataclass(frozen=True)
-class SagittalParams(_Settings):
+class SagittalParams(SettingsBase):
     """Parameters of :class:`SagittalPlant` (a ~1 kg quadrotor).
 
     Parameters

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from .._validation import as_finite_float, as_positive_float
-from ..config import _Settings
+from ..config import SettingsBase
 from ..errors import InvalidInputError
 
 __all__ = ["METHODS", "METHOD_ALIASES", "PLANTS", "SUCCESS_BOX", "Scenario", "resolve_method"]
@@ -41,7 +41,7 @@ def resolve_method(name: str) -> str:
 
 
 @dataclass(frozen=True)
-class Scenario(_Settings):
+class Scenario(SettingsBase):
     """The simulated perching scenario; defaults are the paper's Section V.A.
 
     Parameters
@@ -53,7 +53,10 @@ class Scenario(_Settings):
     height : m
         Contact point above the ground.
     speed : m/s
-        Nominal car speed along +Y (zero or negative allowed).
+        Nominal car speed along its heading (zero or negative allowed: a car reversing).
+    heading_deg : deg
+        The car's direction of travel as a yaw from +x (90: along +Y, the canonical heading);
+        the window faces backwards, against it.
     car_acceleration : m/s^2
         The car accelerates from rest to its nominal speed at this rate.
     vel_fluct_y, vel_fluct_z : m/s
@@ -99,6 +102,7 @@ class Scenario(_Settings):
     surface_extent: float = 0.15
     height: float = 1.2
     speed: float = 3.0
+    heading_deg: float = 90.0
     car_acceleration: float = 1.5
     vel_fluct_y: float = 0.3
     vel_fluct_z: float = 0.1
@@ -128,6 +132,7 @@ class Scenario(_Settings):
         s(self, "surface_extent", as_positive_float(self.surface_extent, "surface_extent", 10.0))
         s(self, "height", as_finite_float(self.height, "height", 0.0, 100.0))
         s(self, "speed", as_finite_float(self.speed, "speed", -30.0, 30.0))
+        s(self, "heading_deg", as_finite_float(self.heading_deg, "heading_deg", -360.0, 360.0))
         s(self, "car_acceleration", as_positive_float(self.car_acceleration, "car_acceleration", 20.0))
         for name in ("vel_fluct_y", "vel_fluct_z", "detect_noise", "wind"):
             s(self, name, as_finite_float(getattr(self, name), name, 0.0, 50.0))
@@ -155,6 +160,11 @@ class Scenario(_Settings):
     def inclination(self) -> float:
         """``phi_s`` (rad)."""
         return math.radians(self.inclination_deg)
+
+    @property
+    def heading(self) -> float:
+        """The direction of travel ``psi`` (rad, yaw from +x)."""
+        return math.radians(self.heading_deg)
 
     @property
     def period(self) -> float:
