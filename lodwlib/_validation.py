@@ -16,7 +16,9 @@ import numpy as np
 from .errors import InvalidInputError
 
 __all__ = [
+    "NORMAL_UNIT_TOL",
     "as_finite_array",
+    "as_normal",
     "as_positive_float",
     "as_finite_float",
     "as_state",
@@ -65,6 +67,26 @@ def as_vector3(value: Any, name: str) -> np.ndarray:
     if arr.shape != (3,):
         raise InvalidInputError(f"{name} must be a scalar or have shape (3,), got {arr.shape}")
     return arr
+
+
+#: A surface normal may differ from unit length by this much (it is used as given, not renormalised).
+NORMAL_UNIT_TOL: float = 1e-6
+
+
+def as_normal(value: Any, name: str) -> np.ndarray:
+    """A unit outward surface normal ``(3,)``: finite, ``| |n| - 1 | <= NORMAL_UNIT_TOL``, ``n_z >= 0``.
+
+    A flat roof (``n = e3``) and a vertical wall (``n_z = 0``) are valid; a downward normal is not.
+    """
+    n = as_finite_array(value, name, (3,))
+    norm = math.sqrt(float(n @ n))
+    if abs(norm - 1.0) > NORMAL_UNIT_TOL:
+        raise InvalidInputError(f"{name} must be a unit vector (|n| within {NORMAL_UNIT_TOL:g} of 1), "
+                                f"got |n| = {norm:.9g}")
+    if n[2] < 0.0:
+        raise InvalidInputError(f"{name} must point up or sideways (n_z >= 0; an outward normal of a surface "
+                                f"a quadrotor can perch on), got n_z = {n[2]:g}")
+    return n
 
 
 def as_finite_float(value: Any, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:

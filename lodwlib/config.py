@@ -120,6 +120,12 @@ class VehicleLimits(SettingsBase):
     ~1.5 m/s approach.  The box limits are what the reachability oracle enforces
     exactly; thrust-norm and body-rate limits couple the axes and are only
     post-checked.
+
+    The per-axis bounds are read in the surface's *heading frame* (x across the
+    track, y along the car's direction of travel, z up), not in the world frame:
+    box limits are not rotation-equivariant, and planning in the heading frame
+    makes a rotated problem give exactly the rotated plan.  At the canonical
+    heading (car along +Y) the heading frame is the world frame.
     """
 
     max_velocity: Vec3 = (6.0, 8.0, 6.0)

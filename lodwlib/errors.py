@@ -2,12 +2,14 @@
 
 Every error raised on purpose by lodwlib derives from :class:`LodwError`, so a
 caller can catch the library's errors in one place.  Invalid arguments raise
-:class:`InvalidInputError`, which is also a :class:`ValueError`.
+:class:`InvalidInputError`, which is also a :class:`ValueError`.  Results that
+are returned but deserve attention (a library query clamped to its grid)
+also emit a :class:`LodwWarning`.
 """
 
 from __future__ import annotations
 
-__all__ = ["BuildError", "InvalidInputError", "LibraryError", "LodwError"]
+__all__ = ["BuildError", "InvalidInputError", "LibraryError", "LodwError", "LodwWarning"]
 
 
 class LodwError(Exception):
@@ -30,3 +32,8 @@ class BuildError(LodwError):
 
     Cells finished before the stop are kept as checkpoints for ``--resume``.
     """
+
+
+class LodwWarning(UserWarning):
+    """A result was returned but is doubtful (e.g. a library query clamped to its grid, or waypoints below
+    the ground).  Filter it with ``warnings.simplefilter("ignore", LodwWarning)``."""

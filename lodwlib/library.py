@@ -3,12 +3,16 @@
 :meth:`Library.open` validates a file and loads all of it into numpy arrays
 (h5py is never touched afterwards: it serialises threads, and a damaged file
 could crash the interpreter in the middle of a control loop).
-:meth:`Library.query` then works on memory only and makes no reachability
-calls:
+:meth:`Library.query` (and :meth:`Library.lookup`, the same without warnings)
+then works on memory only and makes no reachability calls:
 
+0. a surface given by its normal (any heading) is rotated into its heading
+   frame (:func:`lodwlib.dynamics.heading_rotation`), where it is canonical;
+   the result is rotated back to the world frame;
 1. the query's grid coordinates are ``(height = surface_position z,
    inclination[, surface_speed = surface_velocity . direction])``; outside
-   the grid they are clamped and the result is flagged ``extrapolated``;
+   the grid they are clamped and the result is flagged ``extrapolated``
+   (:meth:`Library.query` also warns, :class:`~lodwlib.errors.LodwWarning`);
 2. the neighbouring cells (multilinear weights) are blended when every cell
    is valid and every grid edge between them was found *compatible* at build
    time (chains blended along the edge stay reachable segment by segment);
@@ -26,19 +30,30 @@ same with per-cell precomputed ``chain - M target`` (see its Notes).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import importlib.resources
 import itertools
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._validation import as_finite_array, as_finite_float
+from ._validation import as_finite_array, as_finite_float, as_normal
 from .blending import finish_blend, shift_matrix
-from .dynamics import terminal_state_unchecked
-from .errors import InvalidInputError, LodwError
+from .dynamics import (
+    CANONICAL_HEADING,
+    heading_unchecked,
+    local_normal_unchecked,
+    rotate_states,
+    tangent_unchecked,
+    terminal_state_frame_unchecked,
+    terminal_state_unchecked,
+    yaw_matrix,
+)
+from .errors import InvalidInputError, LodwError, LodwWarning
 from .libspec import CellStatus, LibrarySpec
 from .storage import LibraryData, read_library
 from .waypoints import LodwSequence, LookupKind
@@ -181,8 +196,9 @@ class Library:
                     return False
         return True
 
-    def query(self, surface_position: Any, surface_velocity: Any, inclination: float) -> LodwSequence:
-        """The LODW chain for a detected surface.
+    def query(self, surface_position: Any, surface_velocity: Any, inclination: float | None = None, *,
+              normal: Any = None) -> LodwSequence:
+        """The LODW chain for a detected surface, world frame; warns when the result is doubtful.
 
         Parameters
         ----------
@@ -190,8 +206,13 @@ class Library:
             Detected contact point ``p_s`` (its z is the grid's height).
         surface_velocity : (3,) m/s
             Detected surface velocity.
-        inclination : rad
-            ``phi_s`` in ``[0, pi/2]``.
+        inclination : rad, optional
+            ``phi_s`` in ``[0, pi/2]`` of a canonical surface (car along +Y).
+        normal : (3,), optional
+            Instead of ``inclination``: the unit outward normal at any heading
+            (``n_z >= 0``).  The chain is looked up in the surface's heading frame
+            (where the speed-axis coordinate, if the library has one, is taken) and
+            rotated back.  Exactly one of the two is given.
 
         Returns
         -------
@@ -200,18 +221,61 @@ class Library:
             ``cover`` is the weighted blend of the cells' stored cover rates
             (an estimate); ``cells`` lists ``(grid index, weight)``;
             ``extrapolated`` is set when the query was clamped to the grid;
-            ``lookup`` is ``INTERPOLATED`` or ``FALLBACK``.
+            ``lookup`` is ``INTERPOLATED`` or ``FALLBACK``; ``inclination`` is
+            ``acos(n_z)`` for a normal.
+
+        Warns
+        -----
+        LodwWarning
+            The query was clamped to the grid (``extrapolated``), or some waypoint is
+            below ``limits.ground_height``.
 
         Raises
         ------
         InvalidInputError
-            Bad shapes, NaN/inf, inclination outside ``[0, pi/2]``.
+            Bad shapes, NaN/inf, inclination outside ``[0, pi/2]``, a downward or
+            non-unit normal, not exactly one of ``inclination`` and ``normal``.
         NoLibraryEntryError
             Every neighbouring cell is invalid.
         """
+        seq = self.lookup(surface_position, surface_velocity, inclination, normal=normal)
+        if seq.extrapolated:
+            warnings.warn(f"library query at height {seq.surface_position[2]:.4g} m, inclination "
+                          f"{math.degrees(seq.inclination):.4g} deg is outside the grid: clamped to it (extrapolated)",
+                          LodwWarning, stacklevel=2)
+        ground = self.spec.limits.ground_height
+        low = float(seq.states[:, 2].min())
+        if low < ground:
+            warnings.warn(f"library query: a waypoint is below the ground (z {low:.3g} m < ground_height "
+                          f"{ground:g} m)", LodwWarning, stacklevel=2)
+        return seq
+
+    def lookup(self, surface_position: Any, surface_velocity: Any, inclination: float | None = None, *,
+               normal: Any = None) -> LodwSequence:
+        """:meth:`query` without its warnings (for a caller that checks ``extrapolated`` itself: the planner).
+
+        Same parameters, result and exceptions as :meth:`query`.
+        """
         p = _vector3(surface_position, "surface_position", MAX_QUERY_POSITION)
         v = _vector3(surface_velocity, "surface_velocity", MAX_QUERY_SPEED)
-        phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
+        if (inclination is None) == (normal is None):
+            raise InvalidInputError("give exactly one of inclination and normal")
+        if normal is None:
+            phi = as_finite_float(inclination, "inclination", 0.0, math.pi / 2)
+            return self._lookup(p, v, phi, None, None)
+        n = as_normal(normal, "normal")
+        phi = math.acos(min(max(float(n[2]), 0.0), 1.0))
+        pa, va = np.array(p), np.array(v)
+        delta = heading_unchecked(n, va) - CANONICAL_HEADING
+        if delta == 0.0:
+            return self._lookup(p, v, phi, n, None)
+        rot = yaw_matrix(delta)
+        local = self._lookup((rot.T @ pa).tolist(), (rot.T @ va).tolist(), phi, local_normal_unchecked(n, rot), rot)
+        return dataclasses.replace(local, surface_position=pa, surface_velocity=va)
+
+    def _lookup(self, p: list[float], v: list[float], phi: float, normal: np.ndarray | None,
+                rot: np.ndarray | None) -> LodwSequence:
+        """The lookup in the heading frame (``p, v, normal`` local); states rotated by ``rot`` if given."""
         coords = [p[2], phi]
         if self._direction is not None:
             coords.append(float(self._direction @ v))
@@ -235,8 +299,14 @@ class Library:
             kind = LookupKind.FALLBACK
         w = np.array(weights)
         pa, va = np.array(p), np.array(v)
-        target = terminal_state_unchecked(p, v, phi, self.spec.scan)
+        if normal is None:
+            target = terminal_state_unchecked(p, v, phi, self.spec.scan)
+        else:
+            target = terminal_state_frame_unchecked(pa, va, normal, tangent_unchecked(normal, CANONICAL_HEADING),
+                                                    self.spec.scan)
         states = finish_blend(w @ self._anchored[flats], self._shift, target, self._n1)
+        if rot is not None:
+            states = rotate_states(states, rot)
         cover = w @ self._cover[flats]
         main = flats[max(range(len(weights)), key=weights.__getitem__)]
         states.flags.writeable = False

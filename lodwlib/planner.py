@@ -45,19 +45,31 @@ state).  Time is absolute everywhere.
 from __future__ import annotations
 
 import enum
+import logging
 import math
 import time as _time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import KW_ONLY, dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from . import _ruckig
-from ._validation import as_finite_float, as_positive_float
+from ._validation import as_finite_float, as_normal, as_positive_float
 from .config import SettingsBase, VehicleLimits, resolve
 from .constants import DURATION_TOL
-from .dynamics import shift_waypoints_unchecked, terminal_state_unchecked, transition_matrix
+from .dynamics import (
+    CANONICAL_HEADING,
+    heading_unchecked,
+    local_normal_unchecked,
+    rotate_states,
+    shift_waypoints_unchecked,
+    tangent_unchecked,
+    terminal_state_frame_unchecked,
+    terminal_state_unchecked,
+    transition_matrix,
+    yaw_matrix,
+)
 from .errors import InvalidInputError, LodwError
 from .library import Library
 from .trajectory import Trajectory
@@ -72,6 +84,8 @@ CACHE_HEIGHT_QUANTUM: float = 0.01
 CACHE_SPEED_QUANTUM: float = 0.01
 #: Library lookups kept in the cache.
 CACHE_SIZE: int = 64
+#: The planner's logger: internal errors caught by :meth:`Planner.step` are logged here as warnings.
+logger = logging.getLogger(__name__)
 #: Samples per waypoint link used to bound its velocity after a shift (exact at the phase ends).
 _LINK_VELOCITY_SAMPLES: int = 64
 
@@ -163,7 +177,7 @@ class PlannerSettings(SettingsBase):
 
 @dataclass(frozen=True)
 class SurfacePrediction:
-    """A detected surface and its constant-velocity prediction.
+    """A detected surface and its prediction (constant velocity, or a constant yaw rate).
 
     Parameters
     ----------
@@ -172,27 +186,54 @@ class SurfacePrediction:
     position : (3,) m
         Contact point ``p_s`` at ``time``.
     velocity : (3,) m/s
-        Surface velocity (constant, as in the paper).
-    inclination : rad
-        ``phi_s`` in ``[0, pi/2]``.
+        Surface velocity at ``time`` (constant, as in the paper, when ``yaw_rate == 0``).
+    inclination : rad, optional
+        ``phi_s`` in ``[0, pi/2]`` of a surface at the canonical heading (car along +Y,
+        ``Z_s = (0, -sin phi_s, cos phi_s)``).
     position_std, velocity_std : (3,), optional
         Standard deviations of the detection (informational: the planner uses
         the mean; a simulation may use them).
+    normal : (3,), optional, keyword
+        Instead of ``inclination``: the unit outward normal ``Z_s`` at ``time``, any heading
+        (``n_z >= 0``; a flat roof ``(0, 0, 1)`` is valid).  Exactly one of the two is given.
+    yaw_rate : rad/s, keyword
+        A turning car: its velocity and normal rotate about z at this rate, and the
+        position follows the arc (:meth:`state_at`).  ``0``: straight line.
+
+    Attributes
+    ----------
+    normal : (3,)
+        Always set (from ``inclination``: the canonical normal).
+    inclination : rad
+        Always set (from ``normal``: ``acos(n_z)``).
+    heading : rad
+        ``psi`` at ``time`` (:func:`lodwlib.dynamics.surface_heading`; ``pi/2`` for ``inclination``).
 
     Values are stored as given (as float arrays); :meth:`Planner.step` checks
-    them and answers ``HOLD`` for NaN/inf rather than raising in the loop.
+    them and answers ``HOLD`` for NaN/inf rather than raising in the loop.  A finite
+    ``normal`` is checked here: a downward or non-unit one raises
+    :class:`~lodwlib.errors.InvalidInputError`.
     """
 
     time: float
     position: np.ndarray
     velocity: np.ndarray
-    inclination: float
+    inclination: float | None = None
     position_std: np.ndarray | None = None
     velocity_std: np.ndarray | None = None
+    _: KW_ONLY
+    normal: np.ndarray | None = None
+    yaw_rate: float = 0.0
+    heading: float = field(init=False)
+    #: built from ``inclination`` with ``yaw_rate == 0``: eq. (1) in its canonical (bitwise old) form
+    canonical: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        for name in ("position", "velocity", "position_std", "velocity_std"):
+        if (self.inclination is None) == (self.normal is None):
+            raise InvalidInputError("give exactly one of inclination and normal")
+        from_inclination = self.normal is None
+        for name in ("position", "velocity", "position_std", "velocity_std", "normal"):
             value = getattr(self, name)
             if value is None:
                 continue
@@ -202,15 +243,90 @@ class SurfacePrediction:
                 raise InvalidInputError(f"{name} must be 3 real numbers, got {value!r}") from exc
             arr.flags.writeable = False
             s(self, name, arr)
-        for name in ("time", "inclination"):
+        for name in ("time", "inclination", "yaw_rate"):
+            if getattr(self, name) is None:
+                continue
             try:
                 s(self, name, float(getattr(self, name)))
             except (TypeError, ValueError) as exc:
                 raise InvalidInputError(f"{name} must be a real number, got {getattr(self, name)!r}") from exc
+        if self.normal is None:
+            phi = self.inclination
+            n = np.array([0.0, -math.sin(phi), math.cos(phi)]) if math.isfinite(phi) else np.full(3, math.nan)
+            n.flags.writeable = False
+            s(self, "normal", n)
+            s(self, "heading", CANONICAL_HEADING)
+        elif np.all(np.isfinite(self.normal)):
+            n = as_normal(self.normal, "normal")
+            s(self, "inclination", math.acos(min(max(float(n[2]), 0.0), 1.0)))
+            v = self.velocity if np.all(np.isfinite(self.velocity)) else None
+            s(self, "heading", heading_unchecked(n, v))
+        else:
+            s(self, "inclination", math.nan)
+            s(self, "heading", math.nan)
+        s(self, "canonical", from_inclination and self.yaw_rate == 0.0)
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted contact point and velocity at absolute time ``t`` (s): ``(3,)``, ``(3,)``."""
-        return self.position + self.velocity * (t - self.time), self.velocity
+        """Predicted contact point and velocity at absolute time ``t`` (s): ``(3,)``, ``(3,)``.
+
+        With ``yaw_rate = w`` the velocity is ``Rz(w tau) v`` (``tau = t - time``) and the
+        position its exact integral ``p + [S(tau) v_xy, tau v_z]``, ``S = [[sin, cos - 1],
+        [1 - cos, sin]](w tau) / w``; with ``w = 0`` the straight line ``p + v tau``.
+        """
+        tau = t - self.time
+        w = self.yaw_rate
+        if w == 0.0:
+            return self.position + self.velocity * tau, self.velocity
+        th = w * tau
+        c, sn = math.cos(th), math.sin(th)
+        a = sn / w  # int_0^tau cos(w s) ds
+        b = 2.0 * math.sin(0.5 * th) ** 2 / w  # int_0^tau sin(w s) ds, without the cancellation of 1 - cos
+        vx, vy, vz = (float(x) for x in self.velocity)
+        p = self.position + np.array([a * vx - b * vy, b * vx + a * vy, tau * vz])
+        return p, np.array([c * vx - sn * vy, sn * vx + c * vy, vz])
+
+    def normal_at(self, t: float) -> np.ndarray:
+        """Predicted unit normal at absolute time ``t`` (s), ``(3,)``: ``Rz(yaw_rate (t - time)) normal``."""
+        if self.yaw_rate == 0.0:
+            return self.normal
+        return yaw_matrix(self.yaw_rate * (t - self.time)) @ self.normal
+
+    def heading_at(self, t: float) -> float:
+        """Predicted heading at absolute time ``t`` (rad): ``heading + yaw_rate (t - time)``."""
+        return self.heading if self.yaw_rate == 0.0 else self.heading + self.yaw_rate * (t - self.time)
+
+    def heading_frame(self) -> tuple[float, SurfacePrediction]:
+        """The yaw ``psi - pi/2`` (rad, in ``[-pi, pi]``) of the heading frame, and this prediction seen in it.
+
+        In that frame the heading is exactly ``pi/2`` and, when the heading is the normal's
+        own, the normal is exactly ``(0, -|n_xy|, n_z)`` (see
+        :func:`lodwlib.dynamics.local_normal_unchecked`).  Returns ``(0.0, self)`` at the
+        canonical heading.
+        """
+        yaw = math.remainder(self.heading - CANONICAL_HEADING, 2.0 * math.pi)
+        if yaw == 0.0:
+            return 0.0, self
+        out = self.rotated(yaw)
+        object.__setattr__(out, "heading", CANONICAL_HEADING)
+        n = local_normal_unchecked(self.normal, yaw_matrix(yaw))
+        n.flags.writeable = False
+        object.__setattr__(out, "normal", n)
+        return yaw, out
+
+    def rotated(self, yaw: float) -> SurfacePrediction:
+        """The same prediction seen in a frame rotated by ``-yaw`` about z (rad).
+
+        Position, velocity and normal are multiplied by ``Rz(yaw)^T`` and the heading
+        decreases by ``yaw`` (wrapped to ``[-pi, pi]``); the inclination and the stds are kept (the stds are per axis
+        and only informational).
+        """
+        rot = yaw_matrix(yaw)
+        out = SurfacePrediction(self.time, rot.T @ self.position, rot.T @ self.velocity,
+                                position_std=self.position_std, velocity_std=self.velocity_std,
+                                normal=rot.T @ self.normal, yaw_rate=self.yaw_rate)
+        object.__setattr__(out, "inclination", self.inclination)
+        object.__setattr__(out, "heading", math.remainder(self.heading - yaw, 2.0 * math.pi))
+        return out
 
 
 @dataclass(frozen=True)
@@ -244,6 +360,11 @@ class PlanResult:
         velocity that overshoots its bound while the acceleration is brought to
         zero at full jerk), or below the ground clearance; it was still planned
         from (ruckig brings it back).
+    frame_yaw : rad
+        Yaw of the heading frame the trajectory was planned in, to the world
+        (``Trajectory.yaw``; ``0`` for the canonical heading and for ``HOLD``).  The
+        trajectory, ``waypoints`` and ``target`` are world frame; ``VehicleLimits``
+        axes bound them in that frame (world rotated by ``frame_yaw``).
     """
 
     status: PlanStatus
@@ -256,6 +377,7 @@ class PlanResult:
     target: np.ndarray | None
     ruckig_calls: int
     state_outside_limits: bool = False
+    frame_yaw: float = 0.0
 
     @property
     def end_time(self) -> float:
@@ -319,11 +441,19 @@ class Planner:
         Use the complementary planner when FindTime fails.  Default: on for
         ``"ow"``, off for ``"te"`` (which keeps the last solved trajectory).
     settings : PlannerSettings, optional
+    strict : bool, keyword
+        Re-raise internal errors (a bug, not bad input) from :meth:`step` instead of
+        answering ``HOLD``/``KEPT`` with ``internal error: ...`` (for tests).  Default off.
 
     Notes
     -----
     The planner keeps the last solved trajectory between steps (:meth:`reset`
-    forgets it).  :meth:`step` never raises.  The paper writes the first
+    forgets it), in the world frame.  :meth:`step` never raises (unless ``strict``);
+    an internal error it catches is logged as a warning on :data:`logger`.  Each step
+    plans in the heading frame of its surface (:meth:`SurfacePrediction.heading_frame`):
+    the quadrotor state and the surface are rotated into it, the library's canonical
+    chains and the ``VehicleLimits`` axes apply there, and the trajectory is returned
+    rotated back (``Trajectory.yaw``, ``PlanResult.frame_yaw``).  The paper writes the first
     segment's time as ``T_f - (k-1) T``; with ``waypoints[0]`` the target,
     ``T_f - k T`` is the consistent form and is used here.
     """
@@ -335,6 +465,8 @@ class Planner:
         method: str = "ow",
         complementary: bool | None = None,
         settings: PlannerSettings | None = None,
+        *,
+        strict: bool = False,
     ) -> None:
         if method not in ("ow", "te"):
             raise InvalidInputError(f"method must be 'ow' or 'te', got {method!r}")
@@ -344,6 +476,9 @@ class Planner:
             raise InvalidInputError(f"library must be a Library, got {type(library).__name__}")
         if complementary is not None and not isinstance(complementary, bool):
             raise InvalidInputError(f"complementary must be True, False or None, got {complementary!r}")
+        if not isinstance(strict, bool):
+            raise InvalidInputError(f"strict must be True or False, got {strict!r}")
+        self.strict = strict
         self.library = library
         self.method = method
         self.limits: VehicleLimits = library.spec.limits if limits is None else resolve(limits, VehicleLimits,
@@ -390,9 +525,13 @@ class Planner:
         self._calls = 0
         try:
             return self._step(t, quad_state, surface)
-        except Exception as exc:  # the 30 Hz loop must never die
+        except Exception as exc:  # the 30 Hz loop must never die (input problems are answered in _step)
+            if self.strict:
+                raise
+            reason = f"internal error: {type(exc).__name__}: {exc}"
+            logger.warning("Planner.step at t=%r: %s", t, reason, exc_info=logger.isEnabledFor(logging.DEBUG))
             when = t if isinstance(t, float) and math.isfinite(t) else math.nan
-            return self._fallback(when, f"internal error: {type(exc).__name__}: {exc}")
+            return self._fallback(when, reason)
 
     # ------------------------------------------------------------------ helpers
     def _result(self, status: PlanStatus, reason: str, t: float, solved: _Solved | None,
@@ -406,7 +545,7 @@ class Planner:
         return PlanResult(status=status, reason=reason, trajectory=traj, time=t, T_f=traj.end_time - t,
                           k=solved.k, waypoints=solved.waypoints,
                           target=target if target is not None else solved.target, ruckig_calls=self._calls,
-                          state_outside_limits=outside)
+                          state_outside_limits=outside, frame_yaw=traj.yaw)
 
     def _fallback(self, t: float, reason: str, outside: bool = False) -> PlanResult:
         """No new plan: keep the last solved trajectory if there is one, else HOLD."""
@@ -449,7 +588,7 @@ class Planner:
                 raise hit
             return hit
         try:
-            seq = self.library.query((0.0, 0.0, zq * CACHE_HEIGHT_QUANTUM), v_s, phi)
+            seq = self.library.lookup((0.0, 0.0, zq * CACHE_HEIGHT_QUANTUM), v_s, phi)
         except LodwError as exc:
             self._store(key, exc)
             raise
@@ -500,15 +639,22 @@ class Planner:
         return all(z + dz - max(i * T * dvz, (i + 1) * T * dvz) >= floor for i, z in enumerate(chain.z_lo[:k]))
 
     # ------------------------------------------------------------------ FindTime
+    def _target(self, surface: SurfacePrediction, t: float, phi: float) -> np.ndarray:
+        """Eq. (1) for the surface predicted at absolute time ``t`` (in the surface's own frame)."""
+        p_s, v_s = surface.state_at(t)
+        if surface.canonical:
+            return terminal_state_unchecked(p_s, v_s, phi, self.scan)
+        n = surface.normal_at(t)
+        return terminal_state_frame_unchecked(p_s, v_s, n, tangent_unchecked(n, surface.heading_at(t)), self.scan)
+
     def _candidate(self, t: float, xq: np.ndarray, surface: SurfacePrediction, phi: float,
                    chain: _Chain | None, T_f: float) -> tuple[_Candidate | None, str]:
         """Whether ``T_f`` is feasible; the candidate plan's first segment if so.
 
         ``chain`` is the step's library chain (``None`` for TE), moved to this
-        candidate's terminal state by Property 2.
+        candidate's terminal state by Property 2.  Everything is in the step's heading frame.
         """
-        p_s, v_s = surface.state_at(t + T_f)
-        target = terminal_state_unchecked(p_s, v_s, phi, self.scan)
+        target = self._target(surface, t + T_f, phi)
         if target[2] < self.limits.min_height:
             return None, "terminal state below the ground clearance"
         T = self.segment_time
@@ -633,19 +779,19 @@ class Planner:
 
     # ------------------------------------------------------------------ complementary planner
     def _complementary(self, t: float, xq: np.ndarray, surface: SurfacePrediction, phi: float,
-                       last: _Solved) -> tuple[Trajectory, np.ndarray]:
+                       last: Trajectory) -> tuple[Trajectory, np.ndarray]:
         """Lines 12-17 of Algorithm 2: transform the rest of the last solved trajectory.
 
         With ``d = x_check - x_end`` (virtual terminal point minus the old end) and
         ``M = exp(-A T_f)``, the virtual start is ``x_0* = M d + x_start``; the
         weighted error ``lambda |d - r_T|^2 + (1 - lambda) |M d - r_0|^2`` (``r_T =
-        x_T* - x_end``, ``r_0 = x_q0 - x_start``) is minimised in closed form.
+        x_T* - x_end``, ``r_0 = x_q0 - x_start``) is minimised in closed form.  ``last`` is the
+        last solved trajectory seen in the step's heading frame (so is the result).
         """
-        end = last.trajectory.end_time
+        end = last.end_time
         T_f = end - t
-        p_s, v_s = surface.state_at(end)
-        target = terminal_state_unchecked(p_s, v_s, phi, self.scan)
-        rest = last.trajectory.trimmed(t)
+        target = self._target(surface, end, phi)
+        rest = last.trimmed(t)
         d = complementary_shift(rest.state_at(t), rest.end_state, xq, target, T_f,
                                 self.settings.sigmoid_weight(T_f))
         return rest.shifted(d, end), rest.end_state + d
@@ -661,16 +807,22 @@ class Planner:
             return self._fallback(t, "invalid input: time is not finite")
         if not np.all(np.isfinite(xq)):
             return self._fallback(t, "invalid input: quad_state has NaN/inf")
-        try:
-            phi = float(surface.inclination)
-            ok = (math.isfinite(float(surface.time)) and np.all(np.isfinite(surface.position))
-                  and np.all(np.isfinite(surface.velocity)) and math.isfinite(phi))
-        except (AttributeError, TypeError, ValueError) as exc:
-            return self._fallback(t, f"invalid input: surface is not a SurfacePrediction ({exc})")
+        if not isinstance(surface, SurfacePrediction):
+            return self._fallback(t, f"invalid input: surface is not a SurfacePrediction ({type(surface).__name__})")
+        phi = surface.inclination
+        ok = (math.isfinite(surface.time) and np.all(np.isfinite(surface.position))
+              and np.all(np.isfinite(surface.velocity)) and math.isfinite(phi) and math.isfinite(surface.yaw_rate)
+              and np.all(np.isfinite(surface.normal)) and math.isfinite(surface.heading))
         if not ok:
             return self._fallback(t, "invalid input: surface prediction has NaN/inf")
         if not 0.0 <= phi <= math.pi / 2:
             return self._fallback(t, f"invalid input: inclination {phi:g} rad outside [0, pi/2]")
+        # the heading frame of the surface: it is canonical there, and so are the library's chains
+        yaw, surface = surface.heading_frame()
+        rot = None
+        if yaw != 0.0:
+            rot = yaw_matrix(yaw)
+            xq = rotate_states(xq, rot.T)
         outside = self._outside(xq)
         note = "; start state outside the limits" if outside else ""
         last = self._last
@@ -688,12 +840,19 @@ class Planner:
         if cand is not None:
             traj, why = self._piecewise(t, xq, cand)
             if traj is not None:
-                solved = _Solved(trajectory=traj, k=cand.k, waypoints=cand.waypoints, target=cand.waypoints[0])
+                waypoints = cand.waypoints
+                if rot is not None:
+                    traj, waypoints = traj.rotated(yaw), rotate_states(waypoints, rot)
+                solved = _Solved(trajectory=traj, k=cand.k, waypoints=waypoints, target=waypoints[0])
                 self._last = solved
                 status = PlanStatus.ATTITUDE_STAGE if cand.T_f < self.settings.T_eps else PlanStatus.PLANNED
                 return self._result(status, note.lstrip("; "), t, solved, outside=outside)
         if self.complementary and last is not None:
-            traj, target = self._complementary(t, xq, surface, phi, last)
+            # the last solved trajectory is kept in the world frame; bring it into this step's frame
+            seen = last.trajectory if yaw == 0.0 else last.trajectory.rotated(-yaw)
+            traj, target = self._complementary(t, xq, surface, phi, seen)
+            if rot is not None:
+                traj, target = traj.rotated(yaw), rotate_states(target, rot)
             return self._result(PlanStatus.COMPLEMENTARY, why + note, t, last, trajectory=traj, target=target,
                                 outside=outside)
         return self._fallback(t, why + note, outside)

@@ -9,6 +9,11 @@ the complementary planner does).  Outside ``[start_time, end_time]`` it
 continues with zero jerk (constant acceleration): before the start backwards
 from the start state, after the end forwards from the end state (the planned
 thrust is held after the end, as in Section IV).
+
+A trajectory may carry a frame yaw (:meth:`Trajectory.rotated`): its phases are
+stored in a local frame (the planner's heading frame) and every output is
+rotated about z by :attr:`Trajectory.yaw` into the world frame.  With
+``yaw = 0`` no rotation arithmetic is done at all.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .constants import GRAVITY
+from .dynamics import yaw_matrix
 
 __all__ = ["Trajectory"]
 
@@ -72,16 +78,21 @@ class Trajectory:
     segment_times : (S+1,) s
         Absolute boundaries of the planned segments (first segment, then the
         waypoint links).
+    yaw : rad
+        Rotation about z from the frame the phases are stored in to the frame
+        of every output (``0``: none).  See :meth:`rotated`.
     """
 
-    __slots__ = ("_axes", "segment_times", "start_time", "end_time")
+    __slots__ = ("_axes", "_rot", "segment_times", "start_time", "end_time", "yaw")
 
-    def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float]) -> None:
+    def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float], yaw: float = 0.0) -> None:
         self._axes = tuple(axes)
         self.segment_times = np.asarray(segment_times, dtype=np.float64)
         self.segment_times.flags.writeable = False
         self.start_time = float(self.segment_times[0])
         self.end_time = float(self.segment_times[-1])
+        self.yaw = float(yaw)
+        self._rot = None if self.yaw == 0.0 else yaw_matrix(self.yaw)
 
     @classmethod
     def from_phases(cls, segments: Sequence[list[_Axis]]) -> Trajectory:
@@ -105,8 +116,21 @@ class Trajectory:
         return self.end_time - self.start_time
 
     def __repr__(self) -> str:
+        yaw = f", yaw={self.yaw:.4f}" if self._rot is not None else ""
         return (f"Trajectory(start_time={self.start_time:.4f}, end_time={self.end_time:.4f}, "
-                f"segments={self.segment_times.size - 1})")
+                f"segments={self.segment_times.size - 1}{yaw})")
+
+    def rotated(self, yaw: float) -> Trajectory:
+        """The same phases with a further rotation by ``yaw`` (rad) about z applied on output.
+
+        ``p_out = Rz(self.yaw + yaw) p_stored`` (likewise ``v, a, j``); the phases, knots and
+        times are shared, not copied.
+        """
+        return Trajectory(self._axes, self.segment_times, self.yaw + float(yaw))
+
+    def local(self) -> Trajectory:
+        """The un-rotated trajectory (``yaw = 0``): the frame its phases are stored in."""
+        return self if self._rot is None else Trajectory(self._axes, self.segment_times)
 
     def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration and jerk at absolute time(s) ``t``.
@@ -123,6 +147,8 @@ class Trajectory:
         """
         tt = np.asarray(t, dtype=np.float64)
         out = np.stack([_eval(*axis, tt) for axis in self._axes], axis=-2)  # (..., 3, 4)
+        if self._rot is not None:
+            out = np.einsum("ij,...jk->...ik", self._rot, out)
         return out[..., 0], out[..., 1], out[..., 2], out[..., 3]
 
     def tabulate(self, rate: float = 100.0) -> np.ndarray:
@@ -149,21 +175,27 @@ class Trajectory:
     def end_state(self) -> np.ndarray:
         """The state at ``end_time``, shape ``(9,)``."""
         ends = np.array([_end_state(*axis) for axis in self._axes])  # (3, 3): axis x [p, v, a]
+        if self._rot is not None:
+            ends = self._rot @ ends
         return ends.T.reshape(9)
 
     def shifted(self, d: np.ndarray, t_ref: float) -> Trajectory:
         """This trajectory plus the free motion ``exp(-A (t_ref - t)) d`` (same jerk).
 
-        ``d`` is ``(9,)``; at ``t = t_ref`` the state moves by exactly ``d``.  This is
-        Property 2 applied to every point (the complementary planner's line 16).
+        ``d`` is ``(9,)`` in the output frame; at ``t = t_ref`` the state moves by exactly
+        ``d``.  This is Property 2 applied to every point (the complementary planner's
+        line 16).  ``exp(-A s)`` acts on each axis alike, so the shift commutes with the
+        frame rotation: ``d`` is rotated into the stored frame and the yaw is kept.
         """
+        if self._rot is not None:
+            d = (np.asarray(d, dtype=np.float64).reshape(3, 3) @ self._rot).reshape(9)  # R^T per block
         axes = []
         for ax, (knots, starts, jerks) in enumerate(self._axes):
             dp, dv, da = d[ax], d[3 + ax], d[6 + ax]
             s = t_ref - knots[:-1]
             corr = np.column_stack([dp - s * dv + 0.5 * s * s * da, dv - s * da, np.full(s.size, da)])
             axes.append((knots, starts + corr, jerks))
-        return Trajectory(axes, self.segment_times)
+        return Trajectory(axes, self.segment_times, self.yaw)
 
     def trimmed(self, t0: float) -> Trajectory:
         """The part after absolute time ``t0`` (``t0 < end_time``; itself for ``t0 <= start_time``)."""
@@ -175,7 +207,7 @@ class Trajectory:
             first = _eval(knots, starts, jerks, np.array([t0]))[0, :3]
             axes.append((np.concatenate([[t0], knots[i + 1:]]), np.vstack([first, starts[i + 1:]]), jerks[i:]))
         bounds = self.segment_times[self.segment_times > t0]
-        return Trajectory(axes, np.concatenate([[t0], bounds]))
+        return Trajectory(axes, np.concatenate([[t0], bounds]), self.yaw)
 
     def thrust_and_body_rate(self) -> tuple[float, float]:
         """Largest thrust-to-weight ratio and body rate (rad/s) along the trajectory, exactly.
@@ -186,7 +218,8 @@ class Trajectory:
         (the numerator is constant), peaks where ``|c|`` is smallest:
         ``tau* = -(c0 . j) / |j|^2`` clipped to the piece.  It is infinite
         where ``|c|`` falls below :data:`FREE_FALL_ACCEL` with nonzero jerk (the
-        thrust direction is undefined there).
+        thrust direction is undefined there).  Both are invariant under the frame
+        yaw (a rotation about z keeps ``g e3``), so the stored phases are used.
         """
         knots = self.knots
         lo = knots[:-1]

@@ -285,16 +285,26 @@ def test_attitude_stage_freezes_the_plan(library: Library) -> None:
     assert planner.step(0.0, x, surf).status == PlanStatus.PLANNED
 
 
-def test_lookup_is_cached(library: Library, monkeypatch) -> None:
-    planner = Planner(library, settings=EXACT)
-    calls = []
-    orig = library.query
-    monkeypatch.setattr(library, "query", lambda *a, **k: calls.append(a) or orig(*a, **k))
+class CountingLibrary(Library):
+    """A library that counts its lookups (the planner's only access to the chains)."""
+
+    def __init__(self, data) -> None:
+        super().__init__(data)
+        self.lookups = 0
+
+    def lookup(self, *args, **kwargs):
+        self.lookups += 1
+        return super().lookup(*args, **kwargs)
+
+
+def test_lookup_is_cached(library: Library) -> None:
+    counting = CountingLibrary(library.data)
+    planner = Planner(counting, settings=EXACT)
     x, surf = following_start(np.random.default_rng(9))
     res = planner.step(0.0, x, surf)
     for i in range(1, 6):
         planner.step(i * DT, res.trajectory.state_at(i * DT), surf)
-    assert len(calls) == 1  # the same (inclination, height) every step
+    assert counting.lookups == 1  # the same (inclination, height) every step
 
 
 # ---------------------------------------------------------------------------------------------- robustness
