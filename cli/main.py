@@ -2,14 +2,21 @@
 
 Each command parses options and calls one library function.  Every error
 (bad option, invalid value, library error) is one line on stderr and exit
-code 2, never a traceback.
+code 2, never a traceback.  Warnings (a query clamped to the library grid,
+waypoints below the ground, and any Python warning the library emits) are
+one line each on stderr, ``lodw: warning: ...``; the exit code is unchanged.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+import re
 import sys
+import warnings
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import click
@@ -17,16 +24,70 @@ import numpy as np
 
 import lodwlib
 from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
+
+# The only two lodwlib internals the CLI uses (to be given public / package-internal names).
 from lodwlib._atomic import atomic_path
 from lodwlib._parallel import BACKENDS
+from lodwlib.library import MAX_QUERY_POSITION, MAX_QUERY_SPEED
 from lodwlib.libspec import PRESETS
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
 
-__all__ = ["cli"]
+__all__ = ["MAX_QUAD_ACCELERATION", "cli"]
+
+#: Bound on each acceleration component of ``--quad-state`` (m/s^2); its positions and velocities are
+#: bounded by the library's :data:`~lodwlib.library.MAX_QUERY_POSITION` and
+#: :data:`~lodwlib.library.MAX_QUERY_SPEED`, as a queried surface is.
+MAX_QUAD_ACCELERATION = 1e3
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _check_counts(command: click.Command, args: Sequence[str], help_names: Sequence[str]) -> None:
+    """Check the number count of every multi-number option before click parses ``args``.
+
+    click gives an option with ``nargs=9`` the next nine tokens whatever they are, so eight
+    numbers followed by ``--inclination-deg`` end in "'--inclination-deg' is not a valid float".
+    The values of an option are the tokens up to the next option (a token that starts with ``-``
+    and is not a number, so ``-3`` and ``-inf`` are values).
+    """
+    multi = {name: p for p in command.params if isinstance(p, click.Option) and p.nargs > 1 for name in p.opts}
+    if not multi or any(a in help_names for a in args):
+        return
+    takes_arguments = any(isinstance(p, click.Argument) for p in command.params)
+    for i, token in enumerate(args):
+        if token == "--":
+            return
+        opt = multi.get(token)
+        if opt is None:
+            continue
+        j = i + 1
+        while j < len(args) and args[j] != "--" and not (args[j].startswith("-") and len(args[j]) > 1
+                                                          and not _is_number(args[j])):
+            j += 1
+        given = j - i - 1
+        if given < opt.nargs or (given > opt.nargs and not takes_arguments):
+            what = f" ({opt.metavar})" if opt.metavar else ""
+            raise click.BadParameter(f"takes {opt.nargs} numbers{what}, got {given}", param_hint=f"'{token}'")
+
+
+class _Command(click.Command):
+    """Click command that checks the count of its multi-number options first (see :func:`_check_counts`)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:  # noqa: D102
+        _check_counts(self, args, ctx.help_option_names)
+        return super().parse_args(ctx, args)
 
 
 class _Group(click.Group):
     """Click group whose errors are one line on stderr with exit code 2."""
+
+    command_class = _Command
 
     def main(self, *args: Any, **kwargs: Any) -> Any:  # noqa: D102
         kwargs["standalone_mode"] = False
@@ -57,7 +118,7 @@ class _Group(click.Group):
 def _inclination(value: float) -> float:
     """Degrees from an ``--inclination-deg`` option to radians, checked."""
     if not math.isfinite(value) or not 0.0 <= value <= 90.0:
-        raise click.BadParameter(f"must be in [0, 90], got {value:g}", param_hint="--inclination-deg")
+        raise click.BadParameter(f"must be in [0, 90], got {value:g}", param_hint="'--inclination-deg'")
     return math.radians(value)
 
 
@@ -92,6 +153,130 @@ def _settings(config: str | None) -> tuple[ScanSpec, VehicleLimits, Uncertainty]
         return ScanSpec(), VehicleLimits(), Uncertainty()
     cfg = lodwlib.load_config(config)
     return cfg.get("scan", ScanSpec()), cfg.get("limits", VehicleLimits()), cfg.get("uncertainty", Uncertainty())
+
+
+def _bounded(values: tuple[float, ...], hint: str, bounds: Sequence[tuple[float, str, str]]) -> np.ndarray:
+    """``values`` as an array, checked finite and within ``bounds``.
+
+    ``bounds`` splits ``values`` into equal groups, one ``(bound, unit, name of the bound)`` each:
+    every component of a group must be within ``+-bound``.
+    """
+    arr = np.array(values, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise click.BadParameter(f"must be finite numbers, got {' '.join(f'{v:g}' for v in values)}",
+                                 param_hint=f"'{hint}'")
+    size = len(values) // len(bounds)
+    for g, (bound, unit, name) in enumerate(bounds):
+        part = arr[g * size:(g + 1) * size]
+        if np.any(np.abs(part) > bound):
+            what = "" if len(bounds) == 1 else f"{('positions', 'velocities', 'accelerations')[g]} "
+            raise click.BadParameter(
+                f"{what}must be within +-{bound:g} {unit} ({name}), got {' '.join(f'{v:g}' for v in part)}",
+                param_hint=f"'{hint}'")
+    return arr
+
+
+_POSITION_BOUND = (MAX_QUERY_POSITION, "m", "MAX_QUERY_POSITION")
+_SPEED_BOUND = (MAX_QUERY_SPEED, "m/s", "MAX_QUERY_SPEED")
+_ACCELERATION_BOUND = (MAX_QUAD_ACCELERATION, "m/s^2", "MAX_QUAD_ACCELERATION")
+
+
+def _check_output(path: str | None, hint: str) -> None:
+    """Refuse an output file that cannot be written, before any work is done (the message names ``path``)."""
+    if path is None:
+        return
+    full = os.path.abspath(path)
+    folder = os.path.dirname(full)
+    if os.path.isdir(full):
+        raise click.BadParameter(f"{path!r} is a directory", param_hint=f"'{hint}'")
+    if not os.path.exists(folder):
+        raise click.BadParameter(f"cannot write {path!r}: folder {folder!r} does not exist", param_hint=f"'{hint}'")
+    if not os.path.isdir(folder):
+        raise click.BadParameter(f"cannot write {path!r}: {folder!r} is not a folder", param_hint=f"'{hint}'")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise click.BadParameter(f"cannot write {path!r}: folder {folder!r} is not writable", param_hint=f"'{hint}'")
+
+
+def _os_reason(exc: BaseException) -> str:
+    """The operating system's reason of a failed write, without the temporary file's name."""
+    errno = getattr(exc, "errno", None)
+    if errno:
+        return os.strerror(errno)
+    found = re.search(r"error message = '([^']*)'", str(exc))  # h5py's wording
+    return found.group(1) if found else type(exc).__name__
+
+
+@contextlib.contextmanager
+def _writing(path: str, hint: str) -> Iterator[None]:
+    """Turn a failed write of ``path`` into one error line naming ``path`` (not a temporary file)."""
+    try:
+        yield
+    except OSError as exc:
+        raise LodwError(f"{hint}: cannot write {path!r}: {_os_reason(exc)}") from exc
+    except LodwError as exc:
+        if isinstance(exc.__cause__, OSError):
+            raise LodwError(f"{hint}: cannot write {path!r}: {_os_reason(exc.__cause__)}") from exc
+        raise
+
+
+@contextlib.contextmanager
+def _recorded_warnings() -> Iterator[list[warnings.WarningMessage]]:
+    """Record every Python warning raised inside (printed later by :func:`_warn`, one line each)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield caught
+
+
+#: Topics of the CLI's own warnings: a recorded Python warning matching one already printed is dropped.
+_WARNING_TOPICS = {
+    "extrapolated": re.compile(r"clamp|extrapolat|outside the (library )?grid", re.IGNORECASE),
+    "below_ground": re.compile(r"below (the )?ground", re.IGNORECASE),
+}
+
+
+def _warn(own: dict[str, str], recorded: Sequence[warnings.WarningMessage]) -> list[str]:
+    """Print ``own`` warnings (by topic) and the recorded ones, one line each on stderr; return the lines.
+
+    A recorded warning is dropped when it repeats a line already printed or one of ``own``'s topics.
+    """
+    lines = list(own.values())
+    for w in recorded:
+        text = " ".join(str(w.message).split())
+        if text in lines or any(_WARNING_TOPICS[t].search(text) for t in own):
+            continue
+        lines.append(text)
+    for line in lines:
+        click.echo(f"lodw: warning: {line}", err=True)
+    return lines
+
+
+def _clamped(lib: Library, height: float, inclination: float, velocity: np.ndarray) -> str:
+    """A warning for a surface outside the library grid (the lookup clamps it), or ``""``."""
+    coords = {"height": (height, "m", 1.0), "inclination": (inclination, "deg", 180.0 / math.pi)}
+    if lib.spec.surface_speed is not None:
+        coords["surface_speed"] = (float(lib.spec.speed_direction @ velocity), "m/s", 1.0)
+    out = []
+    for axis, grid in lib.grid.items():
+        x, unit, scale = coords[axis]
+        if x < grid[0] or x > grid[-1]:
+            out.append(f"{axis} {x * scale:g} {unit} outside [{grid[0] * scale:g}, {grid[-1] * scale:g}]")
+    if not out:
+        return ""
+    return "surface outside the library grid (" + "; ".join(out) + "): the lookup was clamped to the grid " \
+           "(extrapolated)"
+
+
+def _below_ground(states: np.ndarray, ground: float, what: str, index: str) -> str:
+    """A warning when any state's z is below ``ground`` (m), or ``""``.
+
+    ``what`` names the states (plural), ``index`` their index in the printed table.
+    """
+    low = np.nonzero(states[:, 2] < ground)[0]
+    if low.size == 0:
+        return ""
+    k = int(low[np.argmin(states[low, 2])])
+    return (f"{low.size} of {states.shape[0]} {what} below the ground (z < ground_height {ground:g} m; "
+            f"lowest z {states[k, 2]:.3f} m at {index} = {k})")
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -182,12 +367,29 @@ def info(file: str | None, as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def query(library: str | None, inclination_deg: float, surface_position: tuple[float, float, float],
           surface_velocity: tuple[float, float, float], as_json: bool) -> None:
-    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2)."""
+    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2).
+
+    Warns (stderr) when the surface is outside the library grid (the lookup is clamped to it)
+    or when states of the chain are below the ground.
+    """
     phi = _inclination(inclination_deg)
-    lib = Library.open(library)
-    seq = lib.query(surface_position, surface_velocity, phi)
+    p = _bounded(surface_position, "--surface-position", [_POSITION_BOUND])
+    v = _bounded(surface_velocity, "--surface-velocity", [_SPEED_BOUND])
+    with _recorded_warnings() as recorded:
+        lib = Library.open(library)
+        seq = lib.query(p, v, phi)
+    ground = lib.spec.limits.ground_height
+    own = {}
+    if seq.extrapolated:
+        own["extrapolated"] = (_clamped(lib, float(p[2]), phi, v)
+                               or "the lookup was clamped to the library grid (extrapolated)")
+    below = _below_ground(np.asarray(seq.states), ground, "chain states", "k")
+    if below:
+        own["below_ground"] = below
+    lines = _warn(own, recorded)
     if as_json:
-        click.echo(json.dumps({**_chain_json(seq), "library": lib.path}))
+        click.echo(json.dumps({**_chain_json(seq), "below_ground": bool(below), "warnings": lines,
+                               "library": lib.path}))
         return
     where = " ".join(f"{x:g}" for x in surface_position)
     _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, inclination {inclination_deg:g} deg")
@@ -210,7 +412,7 @@ def plot_library(file: str | None, out: str, inclinations: tuple[float, ...], he
     phis = [_inclination(d) for d in inclinations] or None
     for h in heights:
         if not math.isfinite(h):
-            raise click.BadParameter(f"must be finite, got {h:g}", param_hint="--height")
+            raise click.BadParameter(f"must be finite, got {h:g}", param_hint="'--height'")
     plot(Library.open(file), out, inclinations=phis, heights=list(heights) or None)
     click.echo(f"wrote {out}")
 
@@ -218,13 +420,6 @@ def plot_library(file: str | None, out: str, inclinations: tuple[float, ...], he
 #: Sample rate of ``lodw plan --csv`` (Hz).
 CSV_RATE = 100.0
 _CSV_HEADER = "t,px,py,pz,vx,vy,vz,ax,ay,az,jx,jy,jz"
-
-
-def _finite(values: tuple[float, ...], hint: str) -> tuple[float, ...]:
-    if not all(math.isfinite(v) for v in values):
-        raise click.BadParameter(f"must be finite numbers, got {' '.join(f'{v:g}' for v in values)}",
-                                 param_hint=hint)
-    return values
 
 
 @cli.command()
@@ -250,21 +445,43 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
     """One planning step (Algorithm 2) at t = 0: rendezvous time, waypoints and segments.
 
     Exits 1 (with the reason on stderr) when the planner finds no plan (status hold).
+    Warns (stderr) when the surface at the rendezvous is outside the library grid (OW: the
+    lookup is clamped to it) or when waypoints or the trajectory go below the ground.
     """
     phi = _inclination(inclination_deg)
-    x = np.array(_finite(quad_state, "--quad-state"))
-    surf = SurfacePrediction(0.0, _finite(surface_position, "--surface-position"),
-                             _finite(surface_velocity, "--surface-velocity"), phi)
-    lib = Library.open(library)
-    planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
-    res = planner.step(0.0, x, surf)
+    x = _bounded(quad_state, "--quad-state", [_POSITION_BOUND, _SPEED_BOUND, _ACCELERATION_BOUND])
+    p_s = _bounded(surface_position, "--surface-position", [_POSITION_BOUND])
+    v_s = _bounded(surface_velocity, "--surface-velocity", [_SPEED_BOUND])
+    _check_output(csv_out, "--csv")
+    surf = SurfacePrediction(0.0, p_s, v_s, phi)
+    with _recorded_warnings() as recorded:
+        lib = Library.open(library)
+        planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
+        res = planner.step(0.0, x, surf)
     traj = res.trajectory
+    ow = method == "ow"
     segments = []
+    own = {}
+    table = None
     if traj is not None:
         b = traj.segment_times
         segments = [{"start": float(s), "end": float(e), "duration": float(e - s),
                      "to": f"waypoint {res.k - i}" if res.k - i > 0 else "target"}
                     for i, (s, e) in enumerate(zip(b[:-1], b[1:], strict=True))]
+        if ow:
+            clamped = _clamped(lib, float(surf.state_at(res.end_time)[0][2]), phi, v_s)
+            if clamped:
+                own["extrapolated"] = clamped
+        ground = lib.spec.limits.ground_height
+        below = _below_ground(res.waypoints, ground, "waypoints" if ow else "terminal states", "i")
+        table = traj.tabulate(CSV_RATE)
+        if not below and np.min(table[:, 3]) < ground:
+            j = int(np.argmin(table[:, 3]))
+            below = (f"the trajectory goes below the ground (z < ground_height {ground:g} m; lowest z "
+                     f"{table[j, 3]:.3f} m at t = {table[j, 0]:.2f} s)")
+        if below:
+            own["below_ground"] = below
+    lines = _warn(own, recorded)
     if as_json:
         click.echo(json.dumps({
             "status": str(res.status), "reason": res.reason, "method": method, "library": lib.path,
@@ -272,32 +489,33 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
             "k": res.k, "ruckig_calls": res.ruckig_calls, "state_outside_limits": res.state_outside_limits,
             "target": res.target.tolist() if res.target is not None else None,
             "waypoints": res.waypoints.tolist(), "segments": segments,
+            "extrapolated": "extrapolated" in own, "below_ground": "below_ground" in own, "warnings": lines,
         }))
     else:
-        click.echo(f"plan ({method}) from {lib.path}: status {res.status}"
-                   + (f" ({res.reason})" if res.reason else ""))
+        source = f" from {lib.path}" if ow else ""
+        click.echo(f"plan ({method}){source}: status {res.status}" + (f" ({res.reason})" if res.reason else ""))
         if traj is not None:
-            click.echo(f"T_f = {res.T_f:.4f} s (rendezvous at t = {res.end_time:.4f} s), forward-nearest "
-                       f"LODW k = {res.k}, {res.ruckig_calls} ruckig calculations")
+            via = f"forward-nearest LODW k = {res.k}, " if ow else ""
+            click.echo(f"T_f = {res.T_f:.4f} s (rendezvous at t = {res.end_time:.4f} s), {via}"
+                       f"{res.ruckig_calls} ruckig calculations")
             cols = ["i", "t (s)", "px", "py", "pz", "vx", "vy", "vz", "ax", "ay", "az"]
-            click.echo("waypoints (i segments before the rendezvous; 0 is the terminal state):")
+            if ow:
+                click.echo("waypoints (i segments before the rendezvous; 0 is the terminal state):")
+            else:
+                click.echo("TE: straight to the target, no waypoints; terminal state:")
             click.echo("".join(f"{c:>9}" for c in cols))
             for i, w in enumerate(res.waypoints):
                 when = res.end_time - i * lib.segment_time
                 click.echo(f"{i:>9d}{when:>9.3f}" + "".join(f"{v:>9.3f}" for v in w))
             click.echo("segments:")
-            for s in segments:
-                click.echo(f"  {s['start']:8.4f} -> {s['end']:8.4f} s ({s['duration']:.4f} s) to {s['to']}")
+            for seg in segments:
+                click.echo(f"  {seg['start']:8.4f} -> {seg['end']:8.4f} s ({seg['duration']:.4f} s) to {seg['to']}")
     if traj is None:
         click.echo(f"lodw: no plan: {res.reason}", err=True)
         return 1
     if csv_out is not None:
-        try:
-            with atomic_path(csv_out) as tmp:
-                np.savetxt(tmp, traj.tabulate(CSV_RATE), delimiter=",", header=_CSV_HEADER, comments="",
-                           fmt="%.9g")
-        except OSError as exc:
-            raise LodwError(f"cannot write {csv_out!r}: {exc}") from exc
+        with _writing(csv_out, "--csv"), atomic_path(csv_out) as tmp:
+            np.savetxt(tmp, table, delimiter=",", header=_CSV_HEADER, comments="", fmt="%.9g")
         if not as_json:
             click.echo(f"wrote {csv_out}")
     if plot_out is not None:
@@ -319,7 +537,10 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
 @click.option("--plant", type=click.Choice(["sagittal", "rotorpy"]), default="sagittal", show_default=True,
               help="rotorpy needs the extra lodwlib[rotorpy].")
 @click.option("--inclination-deg", type=float, default=70.0, show_default=True)
-@click.option("--speed", type=float, default=3.0, show_default=True, help="Nominal car speed along +Y (m/s).")
+@click.option("--speed", type=float, default=3.0, show_default=True,
+              help="Nominal car speed along its heading (m/s, >= 0: the car drives away from the quadrotor).")
+@click.option("--heading-deg", type=float, default=90.0, show_default=True,
+              help="The car's direction of travel, yaw from +x (degrees; 90 = along +Y, the canonical heading).")
 @click.option("--height", type=float, default=1.2, show_default=True, help="Contact point above the ground (m).")
 @click.option("--detect-noise", type=float, default=0.1, show_default=True,
               help="Half-width of the uniform detection noise in Y and Z (m).")
@@ -337,14 +558,20 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
               help="Write every trial's outcome and impact state to an HDF5 file.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
 def sim(method: str, trials: int, seed: int, jobs: int, plant: str, inclination_deg: float, speed: float,
-        height: float, detect_noise: float, vel_fluct_y: float, vel_fluct_z: float, wind: float,
+        heading_deg: float, height: float, detect_noise: float, vel_fluct_y: float, vel_fluct_z: float, wind: float,
         library: str | None, as_json: bool, plot_out: str | None, log_out: str | None,
         progress: bool | None) -> None:
     """Closed-loop perching trials (the paper's Section V scenario by default) and their statistics."""
     from lodwlib import sim as S
 
     m = S.resolve_method(method)
-    sc = S.Scenario(inclination_deg=inclination_deg, speed=speed,
+    if not speed >= 0.0:  # NaN too
+        raise click.BadParameter(
+            f"must be >= 0 m/s, got {speed:g}: a negative speed is the car reversing towards the quadrotor's "
+            "start, and the scenario (following from behind, the success box) assumes it drives away",
+            param_hint="'--speed'")
+    _check_output(log_out, "--log")
+    sc = S.Scenario(inclination_deg=inclination_deg, speed=speed, heading_deg=heading_deg,
                     height=height, detect_noise=detect_noise, vel_fluct_y=vel_fluct_y, vel_fluct_z=vel_fluct_z,
                     wind=wind)
     if plant == "rotorpy":
@@ -361,15 +588,16 @@ def sim(method: str, trials: int, seed: int, jobs: int, plant: str, inclination_
 
         imp = [r.impact or {} for r in results]
         nan = float("nan")
-        write_table(log_out, {
-            "trial": np.array([r.seed for r in results]),
-            "success": np.array([r.success for r in results]),
-            "reason": np.array([r.reason for r in results], dtype=object),
-            "min_tf": np.array([r.min_tf for r in results]),
-            "min_dis": np.array([r.min_dis for r in results]),
-            **{k: np.array([i.get(k, nan) for i in imp]) for k in ("p_ry", "v_r_tau", "v_rn", "phi_error", "time")},
-        }, {"method": m, "seed": seed, "plant": plant, "lodwlib_version": lodwlib.__version__,
-            "scenario_json": json.dumps(sc.to_dict()), "summary_json": json.dumps(summary)})
+        with _writing(log_out, "--log"):
+            write_table(log_out, {
+                "trial": np.array([r.seed for r in results]),
+                "success": np.array([r.success for r in results]),
+                "reason": np.array([r.reason for r in results], dtype=object),
+                "min_tf": np.array([r.min_tf for r in results]),
+                "min_dis": np.array([r.min_dis for r in results]),
+                **{k: np.array([i.get(k, nan) for i in imp]) for k in ("p_ry", "v_r_tau", "v_rn", "phi_error", "time")},
+            }, {"method": m, "seed": seed, "plant": plant, "lodwlib_version": lodwlib.__version__,
+                "scenario_json": json.dumps(sc.to_dict()), "summary_json": json.dumps(summary)})
     if plot_out is not None:
         from lodwlib.plotting import plot_trial
 
