@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 import lodwlib
@@ -129,3 +129,46 @@ def test_settings_type_checks() -> None:
         except InvalidInputError:
             continue
         raise AssertionError("accepted a bad settings object")
+
+
+# ----------------------------------------------------------------- the CLI: any numbers, no traceback
+cli_number = st.one_of(
+    st.floats(-3, 3).map(lambda v: f"{v:.3g}"),
+    st.floats(-3, 3).map(lambda v: f"{v:.3g}"),
+    st.sampled_from(["nan", "inf", "-inf", "1e308", "-1e308", "1e6", "1e7", "-2e3", "abc", "1e", "0x10"]),
+)
+
+
+def cli_numbers(n: int) -> st.SearchStrategy[list[str]]:
+    """``n`` numbers for a multi-number option, mostly; sometimes one fewer or one more."""
+    return st.sampled_from([n, n, n, n - 1, n + 1]).flatmap(lambda k: st.lists(cli_number, min_size=k, max_size=k))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.sampled_from(["plan", "query"]),
+    cli_numbers(9),
+    cli_numbers(3),
+    cli_numbers(3),
+    st.sampled_from(["70", "-5", "nan", "95", "45"]),
+)
+def test_cli_numbers_never_traceback(cmd: str, quad: list[str], pos: list[str], vel: list[str], incl: str) -> None:
+    """Whatever numbers (or words) the multi-number options get: exit 0/1/2, errors one line, no traceback."""
+    from click.testing import CliRunner
+    from lodw_cli.main import cli
+
+    args = [cmd, "--inclination-deg", incl, "--surface-position", *pos, "--surface-velocity", *vel]
+    if cmd == "plan":
+        args += ["--quad-state", *quad]
+    r = CliRunner().invoke(cli, args)
+    assert r.exception is None or isinstance(r.exception, SystemExit), (args, r.exception)
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr + r.stdout, (args, r.stderr)
+    if r.exit_code == 2:
+        assert len(err) == 1 and err[0].startswith("lodw: error:"), (args, err)
+        counts_ok = len(pos) == 3 and len(vel) == 3 and (cmd == "query" or len(quad) == 9)
+        assert counts_ok or "numbers" in err[0], (args, err)
+    else:
+        assert r.exit_code in (0, 1), (args, r.exit_code)
+        assert all(ln.startswith(("lodw: warning:", "lodw: no plan:")) for ln in err), (args, err)
+    event(f"exit {r.exit_code}")
