@@ -72,8 +72,10 @@ def _check_counts(command: click.Command, args: Sequence[str], help_names: Seque
             j += 1
         given = j - i - 1
         if given < opt.nargs or (given > opt.nargs and not takes_arguments):
+            noun = "numbers" if isinstance(opt.type, (click.types.FloatParamType, click.types.IntParamType)) \
+                else "values"
             what = f" ({opt.metavar})" if opt.metavar else ""
-            raise click.BadParameter(f"takes {opt.nargs} numbers{what}, got {given}", param_hint=f"'{token}'")
+            raise click.BadParameter(f"needs {opt.nargs} {noun}{what}, got {given}", param_hint=f"'{token}'")
 
 
 class _Command(click.Command):

@@ -231,7 +231,7 @@ def test_number_counts_named(cmd: str, opt: str, values: tuple[str, ...], want: 
     if opt == "--surface-velocity":  # also when it is the last option
         args = args[:args.index(opt)] + args[args.index(opt) + 1 + len(values):] + [opt, *values]
     code, _, err = _invoke(*args)
-    _one_error(code, err, f"'{opt}'", f"takes {want} numbers", f"got {got}")
+    _one_error(code, err, f"'{opt}'", f"needs {want} numbers", f"got {got}")
     assert "not a valid float" not in err[0]
 
 
@@ -313,8 +313,8 @@ def test_output_read_only_folder(tmp_path) -> None:
         ro.chmod(0o755)
 
 
-@pytest.mark.skipif(not os.path.isdir("/proc/self") or os.access("/proc/self/lodw-test", os.F_OK),
-                    reason="needs Linux /proc (a folder that refuses new files)")
+@pytest.mark.skipif(not sys.platform.startswith("linux") or not os.path.isdir("/proc/self"),
+                    reason="needs Linux /proc (a folder that passes the checks but refuses new files)")
 def test_output_error_at_write_time_names_the_path() -> None:
     # /proc passes the up-front checks but refuses the file: the OS reason, the user's path, no temp name
     code, _, err = _invoke("plan", *QUAD, *SURF, "--surface-position", "0", "0", "1.2", "--csv", "/proc/lodw.csv")
