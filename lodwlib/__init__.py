@@ -13,8 +13,10 @@ and ``docs/thrust-notes.md``.
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from ._version import __version__
-from .build import BuildReport, build_library
 from .config import ScanSpec, Uncertainty, VehicleLimits, load_config, save_config
 from .constants import GRAVITY
 from .cover import cover_rate, expected_cover_rate
@@ -28,6 +30,17 @@ from .regulator import RegulatorStatus, ThrustCommand, ThrustRegulator, thrust_p
 from .thrust import ThrustSchedule, solve_switching_times
 from .trajectory import Trajectory
 from .waypoints import InfeasibleSurfaceError, LodwSequence, LookupKind, NoFeasibleWaypointError, compute_lodws
+
+if TYPE_CHECKING:  # imported on first use (see __getattr__); listed here for type checkers
+    from .build import BuildReport, build_library
+
+#: Exported names imported on first access, and their module: the build side (progress bars,
+#: process pools), which the runtime (planner, regulator) never needs.  ``import lodwlib``
+#: must stay light; ``tests/test_imports.py`` checks what it loads.
+_LAZY: dict[str, str] = {
+    "BuildReport": "build",
+    "build_library": "build",
+}
 
 __all__ = [
     "BuildError",
@@ -73,3 +86,17 @@ __all__ = [
     "transform_waypoints",
     "transition_matrix",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

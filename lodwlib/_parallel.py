@@ -18,9 +18,6 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-import joblib
-from joblib.externals.loky.process_executor import TerminatedWorkerError
-
 from .errors import InvalidInputError, LodwError
 
 __all__ = ["BACKENDS", "DASK_POLL_SECONDS", "SCHEDULER_CONNECT_TIMEOUT", "WorkerDiedError", "check_options",
@@ -86,6 +83,8 @@ def _dask_map(calls: Iterator[Any], jobs: int, scheduler: str | None) -> Iterato
     from a thread while this generator polls the client every
     :data:`DASK_POLL_SECONDS` for such tasks.
     """
+    import joblib
+
     with _dask_client(jobs, scheduler) as client, joblib.parallel_config(backend="dask"):
         results = joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
         box: queue.Queue[tuple[str, Any]] = queue.Queue()
@@ -145,6 +144,9 @@ def parallel_map(
         Whatever ``fn`` raised (re-raised in the caller by joblib).
     """
     check_options(jobs, backend, scheduler)
+    import joblib  # imported on use so that importing lodwlib (the runtime) does not load joblib
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+
     calls = (joblib.delayed(fn)(*task) for task in tasks)
     try:
         if backend == "dask":

@@ -14,6 +14,9 @@ unreadable one is deleted and recomputed), recomputes only the missing cells
 and produces datasets bitwise equal to an uninterrupted build: each cell is a
 deterministic function of the spec, and assembly reads every cell back from
 its checkpoint, whichever run computed it.
+
+:data:`BACKENDS` (re-exported from ``_parallel``) lists the accepted ``backend`` values.
+joblib and tqdm are imported only when a build runs, so importing this module is cheap.
 """
 
 from __future__ import annotations
@@ -29,10 +32,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from . import _parallel
 from ._atomic import TEMP_MARK, atomic_path, exclusive_lock, remove_stale_temps, temp_path
+from ._parallel import BACKENDS
 from ._version import __version__
 from .blending import edge_compatibility
 from .dynamics import terminal_state
@@ -48,7 +51,7 @@ from .storage import (
 )
 from .waypoints import InfeasibleSurfaceError, NoFeasibleWaypointError, compute_lodws
 
-__all__ = ["BuildReport", "CellResult", "build_library", "compute_cell"]
+__all__ = ["BACKENDS", "BuildReport", "CellResult", "build_library", "compute_cell"]
 
 _MANIFEST = "manifest.json"
 
@@ -286,6 +289,8 @@ def _run_cells(spec: LibrarySpec, partial: str, todo: list[tuple[int, ...]], reu
     A cell that raises does not stop the others: every other result is still
     received and checkpointed, then one :class:`BuildError` lists the failures.
     """
+    from tqdm import tqdm  # here, not at module level: the runtime never needs it
+
     digest = spec.digest()
     done = 0
     failures: list[str] = []

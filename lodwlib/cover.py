@@ -37,7 +37,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtr, ndtri
-from scipy.stats import qmc
 
 from . import _ruckig
 from ._validation import as_positive_float, as_state
@@ -283,6 +282,8 @@ def _oracle_axis(ax: _Axis, mu0: np.ndarray, sd0: np.ndarray, seed: int = 0) -> 
     Scrambled Sobol samples of ``(p0, v0, a0, vT)``; for each, the reachable
     ``pT`` interval by bisection and the conditional normal CDF of ``pT``.
     """
+    from scipy.stats import qmc  # scipy.stats is slow to import; only this fallback needs it
+
     n = FALLBACK_SAMPLES
     z = ndtri(np.clip(qmc.Sobol(d=4, scramble=True, seed=seed).random(n), 1e-12, 1 - 1e-12))
     p0 = mu0[0] + sd0[0] * z[:, 0]
@@ -308,7 +309,7 @@ def _oracle_axis(ax: _Axis, mu0: np.ndarray, sd0: np.ndarray, seed: int = 0) -> 
     return total / n
 
 
-def _batch_probability(
+def batch_probability(
     X0: np.ndarray, target: np.ndarray, T: float, limits: VehicleLimits, unc: Uncertainty,
     tracking: bool, lazy: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -320,6 +321,8 @@ def _batch_probability(
     ``exact`` is false, ``prob`` is the fast value ignoring velocity limits and
     the ground, an *upper bound* of the true one (constraints only shrink the
     reachable set); :func:`exact_probability` completes such an entry.
+
+    Package-internal (not in ``__all__``): used by Algorithm 1 (``waypoints``) and the cover tests.
     """
     M = X0.shape[0]
     sd_all = np.asarray(unc.tracking_std) if tracking else np.zeros(9)
@@ -343,7 +346,7 @@ def _batch_probability(
 def exact_probability(x0: np.ndarray, target: np.ndarray, T: float, limits: VehicleLimits,
                       unc: Uncertainty, tracking: bool) -> float:
     """The exact (fallback where needed) value for one start state ``(9,)``."""
-    return float(_batch_probability(x0[None, :], target, T, limits, unc, tracking)[0][0])
+    return float(batch_probability(x0[None, :], target, T, limits, unc, tracking)[0][0])
 
 
 def _check_common(x0: object, target: object, T: object, limits: VehicleLimits | None,

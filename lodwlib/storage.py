@@ -20,6 +20,9 @@ The only module that imports h5py.  The schema is documented in
   as an uncompressed ``.npz`` (zip with a CRC-32 per member) written to a
   temporary name, fsynced and renamed; reading verifies the CRCs, so a
   truncated or corrupted checkpoint is detected.
+* :func:`atomic_path` (re-exported from the internal ``_atomic``) is how every
+  file is published; writers outside the package (the CLI's CSV output) use it
+  from here.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ __all__ = [
     "SEAL_MAGIC",
     "UNITS",
     "USERBLOCK_SIZE",
+    "atomic_path",
     "empty_cell_arrays",
     "read_checkpoint",
     "read_library",
@@ -162,8 +166,11 @@ def _file_sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def _seal(path: str) -> None:
-    """Write the seal into the user block (HDF5 itself never reads or writes the user block)."""
+def seal_file(path: str) -> None:
+    """Write the seal into the user block (HDF5 itself never reads or writes the user block).
+
+    Package-internal (not in ``__all__``): :func:`write_library` seals its file; tests re-seal edited files.
+    """
     header = SEAL_MAGIC + _file_sha256(path).encode() + b"\n"
     with open(path, "r+b") as fh:
         fh.write(header.ljust(USERBLOCK_SIZE, b"\0"))
@@ -191,8 +198,11 @@ def _check_seal(path: str) -> int:
     return size
 
 
-def _sha256(arr: np.ndarray) -> str:
-    """SHA-256 hex digest of an array's values: C order, little-endian (the ``sha256`` attribute)."""
+def array_sha256(arr: np.ndarray) -> str:
+    """SHA-256 hex digest of an array's values: C order, little-endian (the ``sha256`` attribute).
+
+    Package-internal (not in ``__all__``).
+    """
     le = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
     return hashlib.sha256(le.tobytes()).hexdigest()
 
@@ -213,7 +223,7 @@ def _dataset(group: h5py.Group, name: str, data: np.ndarray, per_cell_ndim: int 
             name, data=data, chunks=chunks, compression="gzip", compression_opts=_GZIP_LEVEL,
             shuffle=True, fletcher32=True,
         )
-    ds.attrs["sha256"] = _sha256(data)
+    ds.attrs["sha256"] = array_sha256(data)
     if units is not None:
         ds.attrs["units"] = units
     return ds
@@ -259,7 +269,7 @@ def write_library(path: str | os.PathLike[str], data: LibraryData) -> None:
             cfg = f.create_group("config")
             for section in ("scan", "limits", "uncertainty"):
                 _typed_attrs(cfg.create_group(section), getattr(spec, section).to_dict())
-        _seal(tmp)
+        seal_file(tmp)
         back = read_library(tmp).arrays()
         for key, want in data.arrays().items():
             got = back[key]
@@ -285,7 +295,7 @@ def _read(f: h5py.File, path: str, key: str) -> np.ndarray:
     want = obj.attrs.get("sha256")
     if want is None:
         raise _fail(path, f"dataset {key!r} has no sha256 attribute")
-    if (want.decode() if isinstance(want, bytes) else str(want)) != _sha256(np.asarray(arr)):
+    if (want.decode() if isinstance(want, bytes) else str(want)) != array_sha256(np.asarray(arr)):
         raise _fail(path, f"dataset {key!r} is damaged (sha256 mismatch)")
     return np.asarray(arr)
 

@@ -21,7 +21,7 @@ from . import _ruckig
 from ._validation import as_finite_array, as_finite_float
 from .config import ScanSpec, Uncertainty, VehicleLimits, resolve
 from .constants import HEIGHT_LIMIT
-from .cover import _batch_probability, exact_probability
+from .cover import batch_probability, exact_probability
 from .dynamics import surface_frame, terminal_state
 from .errors import InvalidInputError, LodwError
 
@@ -124,8 +124,11 @@ class LodwSequence:
         return self.states.shape[0] - 1
 
 
-def _hover_states(target: np.ndarray, z_s: np.ndarray, spec: ScanSpec, limits: VehicleLimits) -> np.ndarray:
-    """Hover states ``(H, 9)`` on the normal side of the surface, relative to ``target``."""
+def hover_states(target: np.ndarray, z_s: np.ndarray, spec: ScanSpec, limits: VehicleLimits) -> np.ndarray:
+    """Hover states ``(H, 9)`` on the normal side of the surface, relative to ``target``.
+
+    Package-internal (not in ``__all__``): the first step of the scan of :func:`compute_lodws`.
+    """
     off = spec.hover_offsets
     keep = (off @ z_s >= spec.min_normal_distance) & (target[2] + off[:, 2] >= limits.min_height)
     off = off[keep]
@@ -135,8 +138,12 @@ def _hover_states(target: np.ndarray, z_s: np.ndarray, spec: ScanSpec, limits: V
     return out
 
 
-def _scan(target: np.ndarray, hovers: np.ndarray, spec: ScanSpec, limits: VehicleLimits) -> tuple[np.ndarray, int]:
-    """Candidates ``(C, 9)``: states at ``T_f - T`` of the scanned trajectories; and the count tried."""
+def scan_candidates(target: np.ndarray, hovers: np.ndarray, spec: ScanSpec,
+                    limits: VehicleLimits) -> tuple[np.ndarray, int]:
+    """Candidates ``(C, 9)``: states at ``T_f - T`` of the scanned trajectories; and the count tried.
+
+    Package-internal (not in ``__all__``): the second step of the scan of :func:`compute_lodws`.
+    """
     T = spec.segment_time
     out = []
     tried = 0
@@ -166,7 +173,7 @@ def _select(cands: np.ndarray, target: np.ndarray, T: float, lim: VehicleLimits,
     also be confirmed by the oracle ``reachable(candidate, target, T)``.
     Returns ``(index, value, number of oracle fallbacks)``.
     """
-    bound, exact = _batch_probability(cands, target, T, lim, unc, tracking=True, lazy=True)
+    bound, exact = batch_probability(cands, target, T, lim, unc, tracking=True, lazy=True)
     order = np.argsort(-np.round(bound, RANK_DECIMALS), kind="stable")
     best, best_val, n_exact = None, -1.0, 0
     for j in order:
@@ -261,7 +268,7 @@ def compute_lodws(
     n_cand, n_feas, n_fb = [], [], []
     for link in range(1, spec.n_waypoints + 1):
         tgt = states[-1]
-        cands, tried = _scan(tgt, _hover_states(tgt, z_s, spec, lim), spec, lim)
+        cands, tried = scan_candidates(tgt, hover_states(tgt, z_s, spec, lim), spec, lim)
         n_cand.append(tried)
         n_feas.append(cands.shape[0])
         if cands.shape[0] == 0:

@@ -31,7 +31,7 @@ from cover_cases import make_cases  # noqa: E402
 
 import lodwlib  # noqa: E402
 from lodwlib import intervals  # noqa: E402
-from lodwlib.cover import _batch_probability  # noqa: E402
+from lodwlib.cover import batch_probability  # noqa: E402
 
 
 def accuracy(n_cases: int, samples: int) -> None:
@@ -45,7 +45,7 @@ def accuracy(n_cases: int, samples: int) -> None:
             intervals.interval_table(c.T, c.limits.max_jerk[i], c.limits.min_acceleration[i],
                                      c.limits.max_acceleration[i], float(c.target[6 + i]))
         build_t.append(time.perf_counter() - t0)
-        exact = _batch_probability(c.x0[None], c.target, c.T, c.limits, c.uncertainty, True, lazy=True)[1][0]
+        exact = batch_probability(c.x0[None], c.target, c.T, c.limits, c.uncertainty, True, lazy=True)[1][0]
         fb += not exact
         t0 = time.perf_counter()
         f = lodwlib.expected_cover_rate(c.x0, c.target, c.T, c.limits, c.uncertainty)

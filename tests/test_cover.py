@@ -9,7 +9,7 @@ from cover_cases import make_cases
 
 import lodwlib
 from lodwlib import Uncertainty, VehicleLimits, cover_rate, expected_cover_rate
-from lodwlib.cover import _batch_probability
+from lodwlib.cover import batch_probability
 
 A = np.zeros((9, 9))
 A[0:3, 3:6] = np.eye(3)
@@ -28,7 +28,7 @@ def test_fast_vs_montecarlo_expected_cover_rate(full: bool) -> None:
         assert 0.0 <= f <= 1.0
         errs.append(abs(f - m))
         vals.append(m)
-        fallback += not _batch_probability(c.x0[None], c.target, c.T, c.limits, c.uncertainty, True, lazy=True)[1][0]
+        fallback += not batch_probability(c.x0[None], c.target, c.T, c.limits, c.uncertainty, True, lazy=True)[1][0]
         # per case: within 0.01 plus the Monte Carlo's own 4-sigma noise
         assert abs(f - m) <= 0.01 + 4 * np.sqrt(max(m * (1 - m), 1e-4) / samples), (c.kind, f, m)
     errs = np.asarray(errs)

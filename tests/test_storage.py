@@ -15,7 +15,7 @@ import lodwlib
 from lodwlib import Library, LibraryError
 from lodwlib.storage import (
     SCHEMA_VERSION,
-    _sha256,
+    array_sha256,
     read_checkpoint,
     read_library,
     write_checkpoint,
@@ -47,11 +47,11 @@ def _copy(src: str, dst) -> str:
 
 def _edit(path: str, fn) -> str:
     """Edit the HDF5 content, then re-seal it, so that the content checks (not the seal) must catch it."""
-    from lodwlib.storage import _seal
+    from lodwlib.storage import seal_file
 
     with h5py.File(path, "r+") as f:
         fn(f)
-    _seal(path)
+    seal_file(path)
     return path
 
 
@@ -65,13 +65,13 @@ def _set_nan(f: h5py.File) -> None:
     lodw = f["lodw"][()]
     lodw[0, 0, 1, 2] = np.nan
     del f["lodw"]
-    f.create_dataset("lodw", data=lodw).attrs["sha256"] = _sha256(lodw)  # consistent, so the NaN check must act
+    f.create_dataset("lodw", data=lodw).attrs["sha256"] = array_sha256(lodw)  # consistent, so the NaN check must act
 
 
 def _reseal(path: str) -> str:
-    from lodwlib.storage import _seal
+    from lodwlib.storage import seal_file
 
-    _seal(path)
+    seal_file(path)
     return path
 
 

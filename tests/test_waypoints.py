@@ -54,11 +54,11 @@ def test_chain_is_consistent(chain: lodwlib.LodwSequence) -> None:
 def test_chain_beats_every_scanned_candidate_of_the_first_link(chain: lodwlib.LodwSequence) -> None:
     """Brute force over the scan: no candidate has a higher expected cover rate than the LODW."""
     from lodwlib.dynamics import surface_frame
-    from lodwlib.waypoints import _hover_states, _scan
+    from lodwlib.waypoints import hover_states, scan_candidates
 
     lim, unc = VehicleLimits(), lodwlib.Uncertainty()
     z_s, _ = surface_frame(PHI)
-    cands, _ = _scan(chain.target, _hover_states(chain.target, z_s, SMALL, lim), SMALL, lim)
+    cands, _ = scan_candidates(chain.target, hover_states(chain.target, z_s, SMALL, lim), SMALL, lim)
     best = max(expected_cover_rate(c, chain.target, SMALL.segment_time, lim, unc) for c in cands)
     assert chain.cover[1] >= best - 1e-6
 
