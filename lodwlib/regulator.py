@@ -18,6 +18,7 @@ stage (the paper's ``T_f < T_eps``) is the caller's decision.
 from __future__ import annotations
 
 import enum
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ from ._validation import as_finite_array, as_finite_float, as_positive_float, as
 from .config import ScanSpec, VehicleLimits
 from .constants import GRAVITY
 from .dynamics import terminal_state_unchecked
-from .errors import InvalidInputError
+from .errors import InvalidInputError, LodwError
 from .thrust import ThrustSchedule, solve_switching_times
 
 __all__ = [
@@ -63,6 +64,8 @@ QUAD_NODES: int = 12
 QUAD_PANELS: int = 4
 
 _METHODS = ("tr", "at")
+
+_log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -263,6 +266,9 @@ class ThrustCommand:
         ``T_F`` of this cycle (nan when it was not formed).
     reason : str
         Human-readable detail ("" when regulated without clipping).
+
+    Properties ``certified`` and ``gap`` pass on the schedule's certificate
+    (:class:`~lodwlib.thrust.ThrustSchedule`).
     """
 
     thrust: float
@@ -272,6 +278,16 @@ class ThrustCommand:
     status: RegulatorStatus
     horizon: float
     reason: str = ""
+
+    @property
+    def certified(self) -> bool:
+        """Whether ``f_o`` comes from a schedule certified globally optimal (``False`` unless regulated)."""
+        return self.schedule is not None and bool(self.schedule.certified)
+
+    @property
+    def gap(self) -> float:
+        """Bound of the schedule's excess cost over the optimum (``cost`` units; nan unless regulated)."""
+        return float(self.schedule.gap) if self.schedule is not None else math.nan
 
 
 class _Surface(Protocol):
@@ -315,6 +331,12 @@ class ThrustRegulator:
         ``T_F`` at or below this gives no horizon (``f_o = 0``); default :data:`MIN_HORIZON`.
         A loop may set its control period: the command is held that long, so a shorter
         horizon would be held past its own end.
+    strict : bool
+        For tests: re-raise what :meth:`command` would otherwise report as an internal failure
+        (an exception from the plan, the surface or the solver, or a non-finite ``f_o``, raised as
+        :class:`~lodwlib.errors.LodwError`) instead of returning a ``FAILED`` (or, for a plan whose
+        ``trajectory`` raises, ``NO_PLAN``) command.  Invalid inputs still give ``INVALID_INPUT``.
+        Default ``False``: the loop never raises.
 
     Raises
     ------
@@ -332,6 +354,7 @@ class ThrustRegulator:
     method: str = "tr"
     thrust_lead: float = 0.0
     min_horizon: float = MIN_HORIZON
+    strict: bool = False
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -357,6 +380,8 @@ class ThrustRegulator:
             raise InvalidInputError(f"method must be one of {list(_METHODS)}, got {self.method!r}")
         s(self, "thrust_lead", as_finite_float(self.thrust_lead, "thrust_lead", 0.0, 1.0))
         s(self, "min_horizon", as_positive_float(self.min_horizon, "min_horizon", MAX_HORIZON))
+        if not isinstance(self.strict, bool):
+            raise InvalidInputError(f"strict must be True or False, got {self.strict!r}")
 
     @property
     def hover_thrust(self) -> float:
@@ -398,6 +423,15 @@ class ThrustRegulator:
         thrust = f_p + f_o if math.isfinite(f_p) else self.hover_thrust
         return ThrustCommand(thrust=float(thrust), f_o=float(f_o), f_p=float(f_p), schedule=schedule,
                              status=status, horizon=float(horizon), reason=reason)
+
+    def _internal_error(self, t: float, reason: str, exc: BaseException | None) -> None:
+        """Log an internal failure of :meth:`command` (warning); re-raise it when :attr:`strict`."""
+        _log.warning("ThrustRegulator.command at t=%.6g s: %s", t, reason,
+                     exc_info=exc if exc is not None and _log.isEnabledFor(logging.DEBUG) else None)
+        if self.strict:
+            if exc is not None:
+                raise exc
+            raise LodwError(f"ThrustRegulator.command at t={t:.6g} s: {reason}")
 
     def command(self, t: float, quad_state: object, roll: float, roll_rate: float | None, plan: Any,
                 surface: _Surface, disturbance: object = None) -> ThrustCommand:
@@ -441,32 +475,45 @@ class ThrustRegulator:
           extrema of ``f_p`` over ``[0, T_F]``, so ``f_p + f_o`` stays in ``[0, max_thrust]``.
         * ``thrust = f_p(0) + mean of f_o over [0, min(control_period, T_F)]``.
 
-        It never raises: every failure is a status (see :class:`RegulatorStatus`).
+        It never raises (unless :attr:`strict`): every failure is a status (see
+        :class:`RegulatorStatus`).  Internal failures (an exception caught from the plan,
+        the surface or the solver, a non-finite ``f_o``) are also logged as warnings on the
+        ``lodwlib.regulator`` logger, with the traceback when it is enabled for DEBUG; normal
+        statuses and invalid inputs are not logged.
         """
-        try:
-            traj = getattr(plan, "trajectory", None) if plan is not None else None
-        except Exception:  # a plan object whose property raises counts as no plan
-            traj = None
-        if traj is None:
-            return self._out(RegulatorStatus.NO_PLAN, "no plan or no trajectory: hover thrust m g")
         try:
             tt = float(t)
         except (TypeError, ValueError):
             tt = math.nan
+        try:
+            traj = getattr(plan, "trajectory", None) if plan is not None else None
+        except Exception as exc:  # a plan object whose property raises counts as no plan
+            reason = f"the plan's trajectory raised {type(exc).__name__}: {exc}: hover thrust m g"
+            self._internal_error(tt, reason, exc)
+            return self._out(RegulatorStatus.NO_PLAN, reason)
+        if traj is None:
+            return self._out(RegulatorStatus.NO_PLAN, "no plan or no trajectory: hover thrust m g")
         if not math.isfinite(tt):
             return self._out(RegulatorStatus.INVALID_INPUT, f"t must be a finite time, got {t!r}")
         try:
             f_p_now = float(self.planned_thrust(traj, tt + self.thrust_lead))
         except Exception as exc:  # a plan object we do not control
-            return self._out(RegulatorStatus.FAILED, f"cannot sample the plan: {type(exc).__name__}: {exc}")
+            reason = f"cannot sample the plan: {type(exc).__name__}: {exc}"
+            self._internal_error(tt, reason, exc)
+            return self._out(RegulatorStatus.FAILED, reason)
         if not math.isfinite(f_p_now):
             return self._out(RegulatorStatus.INVALID_INPUT, "the plan's thrust at t is not finite")
         if self.method == "at":
             return self._out(RegulatorStatus.PASSTHROUGH, "AT baseline: thrust = f_p", f_p_now)
         try:
-            return self._regulate(tt, quad_state, roll, roll_rate, traj, surface, f_p_now, disturbance)
+            cmd = self._regulate(tt, quad_state, roll, roll_rate, traj, surface, f_p_now, disturbance)
         except Exception as exc:  # the loop must keep flying: report, do not raise
-            return self._out(RegulatorStatus.FAILED, f"{type(exc).__name__}: {exc}", f_p_now)
+            reason = f"{type(exc).__name__}: {exc}"
+            self._internal_error(tt, reason, exc)
+            return self._out(RegulatorStatus.FAILED, reason, f_p_now)
+        if cmd.status is RegulatorStatus.FAILED:
+            self._internal_error(tt, cmd.reason, None)
+        return cmd
 
     def _regulate(self, t: float, quad_state: object, roll: float, roll_rate: float | None, traj: Any,
                   surface: _Surface, f_p_now: float, disturbance: object) -> ThrustCommand:

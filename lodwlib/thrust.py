@@ -15,6 +15,10 @@ active-set Newton method on the closed-form terminal state and its exact
 derivatives, and certifies the result by the duality gap of the convex
 problem, which is zero exactly when the switches are the sign changes of
 ``s`` (see ``docs/thrust-notes.md``).
+
+Package-internal (not in ``__all__``; for the tests and ``scripts/bench_thrust.py``):
+:func:`kernel_integrals`, :func:`free_terminal`, :class:`SwitchingProblem`,
+:func:`duality_gap` and :data:`GAP_RTOL`.
 """
 
 from __future__ import annotations
@@ -52,8 +56,8 @@ _MAX_HALVINGS = 12
 #: Newton steps refining each zero of the switching function from its grid bracket (twice as many
 #: regula falsi steps locate an extremum).
 _ROOT_STEPS = 3
-#: Accepted relative duality gap: then J - min J <= 2 gap <= _GAP_RTOL J.
-_GAP_RTOL = 1e-8
+#: Accepted relative duality gap: then J - min J <= 2 gap <= GAP_RTOL J.
+GAP_RTOL = 1e-8
 #: A cost below this times the problem's squared scale (``|c| + max|f| int |g|``, Gamma-weighted) is zero.
 _ZERO_COST = 1e-24
 #: Restarts from the sign changes of the switching function at the last polished schedule, per start.
@@ -71,7 +75,7 @@ def _q(x: np.ndarray) -> np.ndarray:
     return np.where(small, x / 3.0 - x**3 / 30.0, (np.sin(xs) - xs * np.cos(xs)) / (xs * xs))
 
 
-def _kernel_integrals(a: np.ndarray, b: np.ndarray, phi0: float, omega: float, T: float, m: float) -> np.ndarray:
+def kernel_integrals(a: np.ndarray, b: np.ndarray, phi0: float, omega: float, T: float, m: float) -> np.ndarray:
     """``int_a^b g(tau) dtau`` per interval in closed form, shape ``(J, 4)``.
 
     ``g = [-(T-t) sin phi, -sin phi, (T-t) cos phi, cos phi] / m`` with
@@ -88,7 +92,8 @@ def _kernel_integrals(a: np.ndarray, b: np.ndarray, phi0: float, omega: float, T
     return np.stack([-e1.imag, -e0.imag, e1.real, e0.real], axis=1) / m
 
 
-def _free(x0: np.ndarray, T: float) -> np.ndarray:
+def free_terminal(x0: np.ndarray, T: float) -> np.ndarray:
+    """``X_free``: the transformed terminal state (4,) at ``T`` with ``f_o = 0`` (package-internal)."""
     return np.array([x0[0] + T * x0[1], x0[1], x0[2] + T * x0[3], x0[3]])
 
 
@@ -101,7 +106,7 @@ def _breakpoints(switch_times: np.ndarray, T: float) -> tuple[np.ndarray, np.nda
 def _terminal(x: np.ndarray, times: np.ndarray, phi0: float, omega: float, T: float, m: float, fl: float,
               fu: float) -> np.ndarray:
     a, b, high = _breakpoints(times, T)
-    return _free(x, T) + np.where(high, fu, fl) @ _kernel_integrals(a, b, phi0, omega, T, m)
+    return free_terminal(x, T) + np.where(high, fu, fl) @ kernel_integrals(a, b, phi0, omega, T, m)
 
 
 def terminal_transformed_state(x0: object, switch_times: object, phi0: float, omega: float, horizon: float,
@@ -109,7 +114,7 @@ def terminal_transformed_state(x0: object, switch_times: object, phi0: float, om
     """Transformed terminal state ``X(horizon)`` (4,) of the bang-bang ``f_o`` with these switching times.
 
     ``f_o`` is ``f_low`` on ``[0, t_1)``, ``f_high`` on ``[t_1, t_2)``, ... (``switch_times`` in s, sorted
-    here).  Closed form: see :func:`_kernel_integrals`.
+    here).  Closed form: see :func:`kernel_integrals`.
     """
     x = as_finite_array(x0, "x0", (4,))
     ts = as_finite_array(switch_times, "switch_times", (-1,))
@@ -133,6 +138,19 @@ class ThrustSchedule:
         Predicted transformed terminal state ``X(T)``.
     f_low, f_high : N
     horizon : s
+    certified : bool
+        Whether the solver certified the result as the global optimum over all admissible ``f_o``:
+        a polished start passed the duality-gap test (``2 gap <= GAP_RTOL J``), or reached a cost
+        below the problem's zero-cost floor (an exactly reachable target).  Then
+        ``gap <= GAP_RTOL / (1 - GAP_RTOL) * cost`` or ``cost`` is below that floor.  ``False`` when no
+        start passed (far outside the paper's range, see ``docs/thrust-notes.md``), and by default for
+        a schedule not made by :func:`solve_switching_times`.
+    gap : float
+        Bound of the excess cost, ``cost - min J >= 0`` (min over all admissible ``f_o``; same unit as
+        ``cost``): ``cost`` minus the best lower bound of ``min J`` the solver found (0, and
+        ``J - 2 gap`` by weak duality at each polished start, :func:`duality_gap`).  Valid unless the
+        switching function has a pair of zeros inside one grid interval that its derivative does not
+        flag (the certificate's one blind spot).  ``nan`` when unknown.
     """
 
     switch_times: np.ndarray
@@ -141,6 +159,8 @@ class ThrustSchedule:
     f_low: float
     f_high: float
     horizon: float
+    certified: bool = False
+    gap: float = math.nan
 
     def f_o(self, t: float) -> float:
         """``f_o`` at time ``t`` (s, from the start of the schedule)."""
@@ -158,7 +178,7 @@ class ThrustSchedule:
         return float(length @ vals / (t1 - t0))
 
 
-class _Problem:
+class SwitchingProblem:
     """One instance of the convex problem, with the scalar closed forms of the solver's inner loops.
 
     The vectors have 4 entries, where numpy's per-call overhead (about 1 us) exceeds the arithmetic, so
@@ -204,7 +224,7 @@ class _Problem:
         self.trig = np.array([rem * sn, rem * cs, sn, cs])
 
     def integral(self, t: float) -> tuple[float, float, float, float]:
-        """``int_0^t g(tau) dtau`` (see :func:`_kernel_integrals`, here with ``a = 0, b = t``)."""
+        """``int_0^t g(tau) dtau`` (see :func:`kernel_integrals`, here with ``a = 0, b = t``)."""
         h = 0.5 * t
         x = self.omega * h
         if abs(x) < _SERIES_BELOW:
@@ -370,7 +390,7 @@ def _newton_step(grad: list[float], curv: list[float], wg: list[tuple[float, ...
     return step if step is not None else [0.0] * len(grad)
 
 
-def _polish(pr: _Problem, start: list[float]) -> tuple[list[float], list[float], float]:
+def _polish(pr: SwitchingProblem, start: list[float]) -> tuple[list[float], list[float], float]:
     """Active-set Newton on sorted switching times in ``[0, T]`` (``f_o(0) = f_low``), exact derivatives.
 
     With ``sigma_i = u_before - u_after`` of switch ``i``, ``d X(T) / d t_i = sigma_i g(t_i)``, so the
@@ -459,7 +479,7 @@ def _polish(pr: _Problem, start: list[float]) -> tuple[list[float], list[float],
     return t, r, f
 
 
-def _sign_changes(pr: _Problem, lam: list[float]) -> list[float]:
+def _sign_changes(pr: SwitchingProblem, lam: list[float]) -> list[float]:
     """Switching times of ``u*(lam)``: ``f_low`` where ``s = lam^T g > 0``, ``f_high`` where ``s <= 0``.
 
     In the ``f_o(0) = f_low`` convention (a switch at 0 if ``s(0) <= 0``).  Sign changes are bracketed on the
@@ -503,7 +523,7 @@ def _sign_changes(pr: _Problem, lam: list[float]) -> list[float]:
     return out + sorted(roots)
 
 
-def _duality_gap(pr: _Problem, r: list[float]) -> tuple[float, list[float]]:
+def duality_gap(pr: SwitchingProblem, r: list[float]) -> tuple[float, list[float]]:
     """Bound of ``J/2 - min J/2`` at a schedule with residual ``r``, and the switching times of ``u*(lam)``.
 
     With ``lam = Gamma r`` the dual function is ``D(lam) = -lam^T Gamma^-1 lam / 2 + lam^T r*`` where ``r*``
@@ -522,7 +542,7 @@ def _fit(times: list[float], n: int, T: float) -> list[float]:
     return list(times[:n]) + [T] * (n - len(times))
 
 
-def _l2_switches(pr: _Problem) -> list[float]:
+def _l2_switches(pr: SwitchingProblem) -> list[float]:
     """Sign changes of the minimum-norm ``f_o - mid`` that reaches the target, ignoring the bounds.
 
     That ``f_o`` is ``mid - lam^T g`` with ``W lam = r(mid)`` (``W = int g g^T``, trapezoidal on the grid,
@@ -590,9 +610,9 @@ def solve_switching_times(
     -----
     Each start is polished by an active-set Newton method on the switching times (:func:`_polish`), and
     the result is certified by the duality gap of the convex problem over all admissible ``f_o``
-    (:func:`_duality_gap`): with ``lam = Gamma (X(T) - X_T)``, a schedule whose switches are the sign
+    (:func:`duality_gap`): with ``lam = Gamma (X(T) - X_T)``, a schedule whose switches are the sign
     changes of ``s = lam^T g`` is the global optimum.  Accepted: a relative gap below
-    :data:`_GAP_RTOL` or a cost below :data:`_ZERO_COST` of the problem's scale (exactly reachable target).
+    :data:`GAP_RTOL` or a cost below :data:`_ZERO_COST` of the problem's scale (exactly reachable target).
     The starts, until one is accepted: ``warm_start``; the sign changes of the minimum-norm control
     (:func:`_l2_switches`); up to :data:`_MAX_ROUNDS` times the sign changes of ``s`` at the last
     polished schedule; evenly spread switches (with and without ``f_o(0) = f_high``).  Without an
@@ -614,19 +634,25 @@ def solve_switching_times(
         raise InvalidInputError(f"n_switches must be an integer >= 1, got {n_switches!r}")
     n = n_switches
     warm = None if warm_start is None else [float(v) for v in as_finite_array(warm_start, "warm_start", (n,))]
-    pr = _Problem(x, xt, phi0, omega, T, m, fl, fu, gam)
+    pr = SwitchingProblem(x, xt, phi0, omega, T, m, fl, fu, gam)
     best: tuple[float, list[float], list[float]] | None = None
+    lower = 0.0  # best lower bound of min J found: J >= 0, and J - 2 gap (weak duality) at every start
+    accepted = False
 
     def certified(start: list[float]) -> tuple[bool, list[float]]:
         """Polish ``start``, keep the best; whether it is certified, and the next start."""
-        nonlocal best
+        nonlocal best, lower, accepted
         times, r, cost = _polish(pr, start)
         if best is None or cost < best[0]:
             best = (cost, times, r)
         if cost <= pr.zero_cost:
+            accepted = True
             return True, times
-        gap, nxt = _duality_gap(pr, r)
-        return 2.0 * gap <= _GAP_RTOL * cost, _fit(nxt, n, T)
+        gap, nxt = duality_gap(pr, r)
+        lower = max(lower, cost - 2.0 * gap)
+        ok = 2.0 * gap <= GAP_RTOL * cost
+        accepted = accepted or ok
+        return ok, _fit(nxt, n, T)
 
     def rounds(start: list[float]) -> bool:
         for _ in range(_MAX_ROUNDS):
@@ -645,4 +671,4 @@ def solve_switching_times(
     assert best is not None
     cost, times, r = best
     return ThrustSchedule(switch_times=np.array(times), cost=cost, terminal=xt + np.array(r), f_low=fl,
-                          f_high=fu, horizon=T)
+                          f_high=fu, horizon=T, certified=accepted, gap=max(cost - lower, 0.0))

@@ -8,7 +8,8 @@ Usage::
 The reference optimises the 4 switching times with SLSQP, the cost evaluated by numerical integration
 of the transformed dynamics (scipy solve_ivp), from the paper's initial guess (evenly spaced switches),
 as Section IV describes.  Prints, from one run: median and p99 time of each, their ratio (goal >= 20x),
-and how often lodwlib's cost is worse (goal: never), beside one 3-DoF ruckig calculation.
+and how often lodwlib's cost is worse (goal: never), how many timed solutions are not certified
+(``ThrustSchedule.certified``), beside one 3-DoF ruckig calculation.
 
 The timing also re-solves each timed problem one control period (1/30 s) later, as the receding-horizon
 regulator does: the state propagated under the schedule plus noise, ``phi0`` advanced, the same terminal
@@ -25,7 +26,7 @@ from _bench import ruckig_reference_us
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
-from lodwlib.thrust import ThrustSchedule, _free, solve_switching_times, terminal_transformed_state
+from lodwlib.thrust import ThrustSchedule, free_terminal, solve_switching_times, terminal_transformed_state
 
 #: Control period of the regulator (s), and the noise on the re-measured transformed state.
 PERIOD = 1.0 / 30.0
@@ -36,7 +37,7 @@ def problem(rng: np.random.Generator) -> dict:
     m = rng.uniform(0.5, 2.0)
     T = rng.uniform(0.05, 0.4)
     x0 = rng.normal(0, 1, 4)
-    return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
+    return dict(x0=x0, x_target=free_terminal(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
                 omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
                 weights=rng.uniform(0.5, 2.0, 4))
 
@@ -101,12 +102,13 @@ def main() -> None:
             worse += 1
         elif s.cost < rc * (1 - 1e-6) - 1e-20:
             better += 1
-    times, warm_times, warm_worse = [], [], 0
+    times, warm_times, warm_worse, uncertified = [], [], 0, 0
     for _ in range(a.timing):
         p = problem(rng)
         t0 = time.perf_counter()
         s = solve_switching_times(**p)
         times.append(time.perf_counter() - t0)
+        uncertified += not s.certified
         q, shifted = next_cycle(p, s, rng)
         t0 = time.perf_counter()
         w = solve_switching_times(**q, warm_start=shifted)
@@ -122,7 +124,7 @@ def main() -> None:
     print(f"cost: lodwlib worse in {worse}, better in {better}, equal (1e-6) in {a.compare - worse - better} "
           f"of {a.compare} (goal: never worse)")
     print(f"lodwlib over {a.timing} problems, cold: p50 {np.median(times) * ms:.2f} ms, p99 "
-          f"{np.percentile(times, 99) * ms:.2f} ms (goal p99 <= 1 ms)")
+          f"{np.percentile(times, 99) * ms:.2f} ms (goal p99 <= 1 ms); not certified: {uncertified}")
     print(f"lodwlib warm-started, next control cycle: p50 {np.median(warm_times) * ms:.2f} ms, p99 "
           f"{np.percentile(warm_times, 99) * ms:.2f} ms; cost worse than a cold solve in {warm_worse} of {a.timing}")
     print(f"one 3-DoF ruckig calculation (same run): median {ruck:.1f} us")

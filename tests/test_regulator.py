@@ -7,6 +7,7 @@ the tests use the minimal stand-ins :class:`Plan` and :class:`Surface` (what
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -305,6 +306,9 @@ def test_regulated_command_is_consistent() -> None:
         assert cmd.f_o == pytest.approx(cmd.schedule.average(0.0, min(PERIOD, cmd.horizon)), abs=1e-12)
         assert cmd.thrust == pytest.approx(cmd.f_p + cmd.f_o, abs=1e-12)
         assert -3.0 <= cmd.f_o <= 3.0
+        # the certificate is passed on: re-solving the same problem certifies the same gap
+        assert cmd.certified is cmd.schedule.certified is True
+        assert cmd.gap == cmd.schedule.gap and 0.0 <= cmd.gap <= cmd.schedule.cost
 
 
 def test_lead_and_disturbance_enter_the_model() -> None:
@@ -445,8 +449,80 @@ def test_bad_inputs_never_raise() -> None:
         cmd = reg.command(**{**base, **change})
         assert cmd.status is status, (change, cmd)
         assert cmd.f_o == 0.0 and cmd.schedule is None and cmd.reason
+        assert cmd.certified is False and math.isnan(cmd.gap)
         assert cmd.thrust == pytest.approx(thrust, rel=1e-12)
     assert reg.command(**base).status is RegulatorStatus.REGULATED
+
+
+class SampleRaises:
+    """A plan whose trajectory's ``sample`` raises from its ``calls``-th call on (a misbehaving plan)."""
+
+    def __init__(self, traj: Trajectory, calls: int = 1) -> None:
+        outer = self
+
+        class Traj:
+            def __getattr__(self, name):
+                return getattr(traj, name)
+
+            def sample(self, t):
+                outer.calls -= 1
+                if outer.calls <= 0:
+                    raise RuntimeError("sample exploded")
+                return traj.sample(t)
+
+        self.calls = calls
+        self.trajectory = Traj()
+
+
+class TrajectoryRaises:
+    """A plan whose ``trajectory`` property raises."""
+
+    @property
+    def trajectory(self):
+        raise KeyError("no such plan")
+
+
+def test_internal_errors_are_logged_and_raised_when_strict(caplog: pytest.LogCaptureFixture) -> None:
+    """Caught internal errors: a FAILED (or NO_PLAN) command and one warning with the reason; strict re-raises.
+
+    Normal statuses and invalid inputs log nothing, strict or not.
+    """
+    surf, traj, x, roll = _setup()
+    t = traj.start_time
+    base = dict(t=t, quad_state=x, roll=roll, roll_rate=0.0, surface=surf)
+
+    class RaisingSurface(Surface):
+        def state_at(self, t):
+            raise RuntimeError("predictor down")
+
+    raising = RaisingSurface(surf.inclination, surf.p0, surf.v, surf.t0)
+    failing = [  # (make the plan, surface, status, exception type, text in the reason)
+        (lambda: SampleRaises(traj, 1), surf, RegulatorStatus.FAILED, RuntimeError, "sample exploded"),  # f_p(t)
+        (lambda: SampleRaises(traj, 2), surf, RegulatorStatus.FAILED, RuntimeError, "sample exploded"),  # in the solve
+        (TrajectoryRaises, surf, RegulatorStatus.NO_PLAN, KeyError, "no such plan"),
+        (lambda: Plan(traj), raising, RegulatorStatus.FAILED, RuntimeError, "predictor down"),
+    ]
+    reg, strict = ThrustRegulator(1.0, -3.0, 3.0), ThrustRegulator(1.0, -3.0, 3.0, strict=True)
+    logger = "lodwlib.regulator"
+    for make_plan, surface, status, exc_type, text in failing:
+        caplog.clear()
+        with caplog.at_level(logging.WARNING, logger=logger):
+            cmd = reg.command(**{**base, "surface": surface}, plan=make_plan())
+        assert cmd.status is status and text in cmd.reason, cmd
+        records = [r for r in caplog.records if r.name == logger]
+        assert len(records) == 1 and records[0].levelno == logging.WARNING
+        assert text in records[0].getMessage() and exc_type.__name__ in records[0].getMessage()
+        with pytest.raises(exc_type, match=text):
+            strict.command(**{**base, "surface": surface}, plan=make_plan())
+    # normal statuses and invalid inputs: no log, and strict does not raise
+    caplog.clear()
+    with caplog.at_level(logging.DEBUG, logger=logger):
+        for r in (reg, strict):
+            assert r.command(**base, plan=Plan(traj)).status is RegulatorStatus.REGULATED
+            assert r.command(**base, plan=None).status is RegulatorStatus.NO_PLAN
+            assert r.command(**{**base, "roll": math.nan}, plan=Plan(traj)).status is RegulatorStatus.INVALID_INPUT
+            assert r.command(**{**base, "t": None}, plan=Plan(traj)).status is RegulatorStatus.INVALID_INPUT
+    assert not [r for r in caplog.records if r.name == logger]
 
 
 def test_at_baseline_passes_planned_thrust() -> None:
@@ -467,7 +543,8 @@ def test_constructor_validates() -> None:
            ("f_high", dict(f_high=math.inf)), ("weights", dict(weights=(1, 1, 1))),
            ("weights", dict(weights=(1, 0, 1, 1))), ("control_period", dict(control_period=0.0)),
            ("max_thrust", dict(max_thrust=-1.0)), ("max_thrust", dict(max_thrust=np.nan)),
-           ("scan", dict(scan={"contact_offset": 0.1})), ("method", dict(method="ow")), ("method", dict(method=None))]
+           ("scan", dict(scan={"contact_offset": 0.1})), ("method", dict(method="ow")), ("method", dict(method=None)),
+           ("strict", dict(strict=1))]
     for name, change in bad:
         with pytest.raises(InvalidInputError, match=name):
             ThrustRegulator(**{"mass": 1.2, "f_low": -2.0, "f_high": 2.0, **change})

@@ -9,12 +9,12 @@ from scipy.optimize import lsq_linear
 
 from lodwlib import InvalidInputError
 from lodwlib.thrust import (
-    _GAP_RTOL,
+    GAP_RTOL,
+    SwitchingProblem,
     ThrustSchedule,
-    _duality_gap,
-    _free,
-    _kernel_integrals,
-    _Problem,
+    duality_gap,
+    free_terminal,
+    kernel_integrals,
     solve_switching_times,
     terminal_transformed_state,
 )
@@ -33,7 +33,7 @@ def _problem(rng: np.random.Generator) -> dict:
     m = rng.uniform(0.5, 2.0)
     T = rng.uniform(0.05, 0.4)
     x0 = rng.normal(0, 1, 4)
-    return dict(x0=x0, x_target=_free(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
+    return dict(x0=x0, x_target=free_terminal(x0, T) + rng.normal(0, 0.05, 4), phi0=rng.uniform(-0.3, 1.0),
                 omega=rng.uniform(-1.0, 8.0), horizon=T, mass=m, f_low=-rng.uniform(1, 8), f_high=rng.uniform(1, 8),
                 weights=rng.uniform(0.5, 2.0, 4))
 
@@ -41,9 +41,9 @@ def _problem(rng: np.random.Generator) -> dict:
 def _reference_cost(p: dict) -> float:
     """The convex problem discretised on REF_INTERVALS intervals, by scipy's bounded least squares."""
     e = np.linspace(0.0, p["horizon"], REF_INTERVALS + 1)
-    G = _kernel_integrals(e[:-1], e[1:], p["phi0"], p["omega"], p["horizon"], p["mass"]).T
+    G = kernel_integrals(e[:-1], e[1:], p["phi0"], p["omega"], p["horizon"], p["mass"]).T
     sw = np.sqrt(p["weights"])
-    rhs = p["x_target"] - _free(p["x0"], p["horizon"])
+    rhs = p["x_target"] - free_terminal(p["x0"], p["horizon"])
     res = lsq_linear(sw[:, None] * G, sw * rhs, bounds=(p["f_low"], p["f_high"]), tol=1e-14, lsmr_tol="auto",
                      max_iter=5000)
     r = G @ res.x - rhs
@@ -74,7 +74,7 @@ def test_kernel_closed_form_against_quadrature() -> None:
         a = rng.uniform(0, 0.3, 20)
         b = a + rng.uniform(0, 0.2, 20)
         T, m, phi0 = 0.6, 1.3, 0.4
-        got = _kernel_integrals(a, b, phi0, omega, T, m)
+        got = kernel_integrals(a, b, phi0, omega, T, m)
         nodes, wts = np.polynomial.legendre.leggauss(30)
         tau = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * nodes
         w = 0.5 * (b - a)[:, None] * wts
@@ -95,6 +95,10 @@ def test_global_optimality_and_terminal(full) -> None:
         ref = _reference_cost(p)
         zero_cost += ref < ZERO_COST
         assert sch.cost <= ref * (1 + REL_TOL) + ZERO_COST, (sch.cost, ref, sch.switch_times)
+        # certified, with a bound of the excess cost that the reference (>= min J) respects
+        assert sch.certified and 0.0 <= sch.gap <= sch.cost
+        assert sch.gap <= GAP_RTOL / (1 - GAP_RTOL) * sch.cost or sch.cost < ZERO_COST
+        assert sch.cost - sch.gap <= ref * (1 + 1e-9) + ZERO_COST
         assert np.all(np.diff(sch.switch_times) >= 0) and sch.switch_times[0] >= 0
         assert sch.switch_times[-1] <= p["horizon"] and sch.switch_times.size == 4
         np.testing.assert_allclose(sch.terminal, _integrate(p, sch.switch_times), rtol=0, atol=1e-6)
@@ -138,19 +142,41 @@ def test_duality_gap_certifies_the_optimum_only() -> None:
         sch = solve_switching_times(**p)
         if sch.cost < 1e-12:  # exactly reachable: certified by its zero cost instead
             continue
-        pr = _Problem(p["x0"], p["x_target"], p["phi0"], p["omega"], p["horizon"], p["mass"], p["f_low"],
+        pr = SwitchingProblem(p["x0"], p["x_target"], p["phi0"], p["omega"], p["horizon"], p["mass"], p["f_low"],
                       p["f_high"], p["weights"])
-        gap, _ = _duality_gap(pr, list(sch.terminal - p["x_target"]))
-        assert 2 * gap <= _GAP_RTOL * sch.cost
+        gap, _ = duality_gap(pr, list(sch.terminal - p["x_target"]))
+        assert 2 * gap <= GAP_RTOL * sch.cost
         moved = np.sort(np.clip(sch.switch_times + rng.normal(0, 0.05 * p["horizon"], 4), 0, p["horizon"]))
         r = pr.residual(list(moved))
         cost = pr.cost(r)
         if cost <= sch.cost * (1 + 1e-6):  # the perturbation missed (e.g. only switches at the horizon)
             continue
         checked += 1
-        gap, _ = _duality_gap(pr, r)
+        gap, _ = duality_gap(pr, r)
         assert cost - sch.cost <= 2 * gap * (1 + 1e-9)  # weak duality
-        assert 2 * gap > _GAP_RTOL * cost  # rejected
+        assert 2 * gap > GAP_RTOL * cost  # rejected
+
+
+def test_uncertified_schedule_reports_a_valid_gap() -> None:
+    """Far outside the paper's range (|omega| T = 30 rad, docs/thrust-notes.md "Limits") no start is certified.
+
+    The schedule says so, and its ``gap`` is still a valid bound: ``cost - gap`` never exceeds the
+    discretised optimum (itself >= min J), which the schedule's cost does exceed.
+    """
+    rng = np.random.default_rng(7)
+    nontrivial = 0
+    for _ in range(6):
+        p = _problem(rng)
+        T = p["horizon"] = rng.uniform(1.0, 3.0)
+        p["omega"] = rng.choice([-1.0, 1.0]) * 30.0 / T
+        p["x_target"] = free_terminal(p["x0"], T) + rng.normal(0, 3.0, 4)  # far: min J > 0
+        sch = solve_switching_times(**p)
+        ref = _reference_cost(p)
+        assert not sch.certified and sch.gap > GAP_RTOL * sch.cost
+        assert sch.cost > ref  # indeed not optimal
+        assert sch.cost - sch.gap <= ref * (1 + 1e-9)  # the lower bound of min J holds
+        nontrivial += sch.gap < 0.9 * sch.cost  # a lower bound above 0, not just J >= 0
+    assert nontrivial >= 3
 
 
 def test_unconstrained_reachable_target_reaches_it() -> None:
@@ -161,7 +187,7 @@ def test_unconstrained_reachable_target_reaches_it() -> None:
     target = terminal_transformed_state(p["x0"], known, p["phi0"], p["omega"], p["horizon"], p["mass"], p["f_low"],
                                         p["f_high"])
     sch = solve_switching_times(x_target=target, **p)
-    assert sch.cost < 1e-20
+    assert sch.cost < 1e-20 and sch.certified and sch.gap <= sch.cost
     np.testing.assert_allclose(sch.terminal, target, atol=1e-10)
 
 
@@ -171,6 +197,7 @@ def test_schedule_value_and_average() -> None:
     assert s.f_o(0.05) == -1.0 and s.f_o(0.2) == 3.0 and s.f_o(0.4) == -1.0
     assert s.average(0.0, 0.2) == pytest.approx((0.1 * -1 + 0.1 * 3) / 0.2)
     assert s.average(0.25, 0.25) == 3.0
+    assert not s.certified and np.isnan(s.gap)  # not made by the solver: no certificate
 
 
 @pytest.mark.parametrize(
