@@ -222,7 +222,7 @@ class EstimatorSettings(SettingsBase):
     normal_rate_std: float = 0.02
     initial_velocity_std: float = 0.5
     yaw_rate_std: float = 0.3
-    yaw_accel_std: float = 0.3
+    yaw_accel_std: float = 0.1
     stale_after: float = 0.5
     max_innovation: float = 6.0
     reinit_after: int = 5
@@ -336,6 +336,21 @@ class SurfaceEstimate:
         return SurfacePrediction(self.time, nan, nan, position_std=nan, velocity_std=nan, normal=nan, yaw_rate=0.0)
 
 
+def _new_estimate(t: float, vectors: list[list[float]], normal_std: float, yaw_rate: float, yaw_rate_std: float,
+                  valid: bool, reason: str) -> SurfaceEstimate:
+    """A :class:`SurfaceEstimate` from already-checked floats, without ``__post_init__`` (the hot path).
+
+    ``vectors`` are position, velocity, normal, position_std, velocity_std (3 floats each).
+    """
+    rows = np.array(vectors, dtype=np.float64)  # (5, 3): one array, read-only rows
+    rows.flags.writeable = False
+    est = object.__new__(SurfaceEstimate)
+    est.__dict__.update(time=t, position=rows[0], velocity=rows[1], normal=rows[2], position_std=rows[3],
+                        velocity_std=rows[4], normal_std=normal_std, yaw_rate=yaw_rate, yaw_rate_std=yaw_rate_std,
+                        valid=valid, reason=reason)
+    return est
+
+
 def _invalid_estimate(t: float, reason: str) -> SurfaceEstimate:
     return SurfaceEstimate(t, _NAN3, _NAN3, _NAN3, _NAN3, _NAN3,  # type: ignore[arg-type]  # converted in __post_init__
                            math.nan, math.nan, math.nan, False, reason)
@@ -347,7 +362,8 @@ def _sqrt(x: float) -> float:
 
 
 def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    """All finite (a NaN/inf makes the sum non-finite; so do values beyond ~1e307, garbage anyway)."""
+    return math.isfinite(sum(values))
 
 
 # --------------------------------------------------------------------------- models
@@ -802,8 +818,7 @@ class SurfaceEstimator:
             return _invalid_estimate(t, "non-finite extrapolation")
         stale = h > self.settings.stale_after
         reason = f"stale: no accepted detection for {h:.3g} s" if stale else ""
-        return SurfaceEstimate(t, p, v, n, ps, vs,  # type: ignore[arg-type]  # converted in __post_init__
-                               n_std, w, w_std, not stale, reason)
+        return _new_estimate(t, [p, v, n, ps, vs], n_std, w, w_std, not stale, reason)
 
     def predict(self, t: float) -> SurfacePrediction:
         """The planner's :class:`~lodwlib.planner.SurfacePrediction` at time ``t`` (s); never raises.
