@@ -429,8 +429,8 @@ class _CVModel:
         return self.axes
 
 
-def _ct_transition(X: np.ndarray, h: float) -> tuple[np.ndarray, list[float]]:
-    """Constant-turn transition of ``[x, y, vx, vy, omega]`` over ``h``.
+def ct_transition(X: np.ndarray, h: float) -> tuple[np.ndarray, list[float]]:
+    """Constant-turn transition of ``[x, y, vx, vy, omega]`` over ``h`` (package-internal).
 
     Returns the new state (5,) and the non-trivial Jacobian entries
     ``[A, B, c, s, d0, d1, d2, d3]``: ``F = [[1, 0, A, -B, d0], [0, 1, B, A, d1],
@@ -484,7 +484,7 @@ class _CTModel:
         self.zaxis = (p[2], v[2], cov[2][0], cov[2][1], cov[2][2])
 
     def predict(self, h: float) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float, float, float]]:
-        Xn, (A, B, c, s, d0, d1, d2, d3) = _ct_transition(self.X, h)
+        Xn, (A, B, c, s, d0, d1, d2, d3) = ct_transition(self.X, h)
         g, h3, h2 = 0.5 * h * h, h / 3.0, 0.5 * h
         M = np.array([1.0, 0.0, A, -B, d0, g, 0.0, d0 * h3,
                       0.0, 1.0, B, A, d1, 0.0, g, d1 * h3,

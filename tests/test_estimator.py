@@ -16,11 +16,13 @@ import pytest
 
 from lodwlib.errors import InvalidInputError
 from lodwlib.estimator import (
+    SMALL_TURN,
     Detection,
     EstimatorSettings,
     Rejection,
     SurfaceEstimate,
     SurfaceEstimator,
+    ct_transition,
 )
 from lodwlib.planner import SurfacePrediction
 from lodwlib.sim.scenario import Scenario
@@ -418,6 +420,32 @@ def test_ct_with_no_turn_is_cv():
     for name in ("position", "velocity", "position_std", "velocity_std", "normal"):
         assert np.allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-9), name
     assert abs(b.yaw_rate) < 1e-9
+
+
+def jacobian_matrix(j: list[float]) -> np.ndarray:
+    A, B, c, s, d0, d1, d2, d3 = j
+    return np.array([[1, 0, A, -B, d0], [0, 1, B, A, d1], [0, 0, c, -s, d2], [0, 0, s, c, d3], [0, 0, 0, 0, 1.0]])
+
+
+@pytest.mark.parametrize("w", [0.0, 1e-4, 0.9 * SMALL_TURN * 3.0, 1.1 * SMALL_TURN * 3.0, 0.15, -0.8, 2.5])
+def test_ct_transition_against_integration_and_finite_differences(w):
+    """The closed-form turn (both branches: series below SMALL_TURN, exact above) against a fine
+    integration of the rotating velocity, and its Jacobian against central differences."""
+    h = 1.0 / 3.0
+    X = np.array([1.0, -2.0, 2.5, -1.2, w])
+    Xn, j = ct_transition(X, h)
+    n = 20000
+    x, y, vx, vy = X[:4]
+    c, s = math.cos(w * h / n), math.sin(w * h / n)
+    for _ in range(n):  # exact rotation per substep, midpoint velocity for the position
+        nvx, nvy = c * vx - s * vy, s * vx + c * vy
+        x, y = x + 0.5 * (vx + nvx) * h / n, y + 0.5 * (vy + nvy) * h / n
+        vx, vy = nvx, nvy
+    assert np.allclose(Xn, [x, y, vx, vy, w], atol=1e-8)
+    eps = 1e-6
+    fd = np.column_stack([(ct_transition(X + eps * e, h)[0] - ct_transition(X - eps * e, h)[0]) / (2 * eps)
+                          for e in np.eye(5)])
+    assert np.allclose(jacobian_matrix(j), fd, atol=1e-7)
 
 
 def turning_step(s: list[float], h: float, a: np.ndarray, alpha: float, substeps: int = 10) -> list[float]:
