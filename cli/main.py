@@ -24,13 +24,11 @@ import numpy as np
 
 import lodwlib
 from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
-
-# The only two lodwlib internals the CLI uses (to be given public / package-internal names).
-from lodwlib._atomic import atomic_path
-from lodwlib._parallel import BACKENDS
+from lodwlib.build import BACKENDS
 from lodwlib.library import MAX_QUERY_POSITION, MAX_QUERY_SPEED
 from lodwlib.libspec import PRESETS
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
+from lodwlib.storage import atomic_path
 
 __all__ = ["MAX_QUAD_ACCELERATION", "cli"]
 

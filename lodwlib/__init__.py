@@ -19,9 +19,19 @@ from typing import TYPE_CHECKING, Any
 from ._version import __version__
 from .config import ScanSpec, Uncertainty, VehicleLimits, load_config, save_config
 from .constants import GRAVITY
+from .controller import ControllerSettings, PerchingController, Setpoint, Stage
 from .cover import cover_rate, expected_cover_rate
-from .dynamics import surface_frame, terminal_state, transform_waypoints, transition_matrix
-from .errors import BuildError, InvalidInputError, LibraryError, LodwError
+from .dynamics import (
+    inclination_of,
+    surface_frame,
+    surface_heading,
+    surface_normal,
+    terminal_state,
+    transform_waypoints,
+    transition_matrix,
+)
+from .errors import BuildError, InvalidInputError, LibraryError, LodwError, LodwWarning
+from .estimator import Detection, EstimatorSettings, Rejection, SurfaceEstimate, SurfaceEstimator
 from .library import Library, NoLibraryEntryError, default_library_path
 from .libspec import CellStatus, LibrarySpec
 from .planner import Planner, PlannerSettings, PlanResult, PlanStatus, SurfacePrediction
@@ -46,6 +56,9 @@ __all__ = [
     "BuildError",
     "BuildReport",
     "CellStatus",
+    "ControllerSettings",
+    "Detection",
+    "EstimatorSettings",
     "GRAVITY",
     "InfeasibleSurfaceError",
     "InvalidInputError",
@@ -54,15 +67,22 @@ __all__ = [
     "LibrarySpec",
     "LodwError",
     "LodwSequence",
+    "LodwWarning",
     "LookupKind",
     "NoFeasibleWaypointError",
     "NoLibraryEntryError",
+    "PerchingController",
     "PlanResult",
     "PlanStatus",
     "Planner",
     "PlannerSettings",
     "RegulatorStatus",
+    "Rejection",
     "ScanSpec",
+    "Setpoint",
+    "Stage",
+    "SurfaceEstimate",
+    "SurfaceEstimator",
     "SurfacePrediction",
     "ThrustCommand",
     "ThrustRegulator",
@@ -76,11 +96,14 @@ __all__ = [
     "cover_rate",
     "default_library_path",
     "expected_cover_rate",
+    "inclination_of",
     "load_config",
     "reachable",
     "save_config",
     "solve_switching_times",
     "surface_frame",
+    "surface_heading",
+    "surface_normal",
     "terminal_state",
     "thrust_problem",
     "transform_waypoints",

@@ -1,4 +1,4 @@
-"""Closed-loop simulation: plant, car, Kalman filter, statistics, trials, runner and `lodw sim`."""
+"""Closed-loop simulation: plant, car world, statistics, trials through the controller, runner and `lodw sim`."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import pytest
 from scipy.stats import binom
 
 from lodwlib import GRAVITY, InvalidInputError, Library
+from lodwlib.observer import DisturbanceObserver
 from lodwlib.sim import (
     SUCCESS_BOX,
     SagittalPlant,
@@ -24,7 +25,8 @@ from lodwlib.sim import (
     summarize,
     wilson_interval,
 )
-from lodwlib.sim.world import Car, ConstantVelocityKF
+from lodwlib.sim.plant import roll_heading_quaternion as rq
+from lodwlib.sim.world import CarWorld
 
 
 @pytest.fixture(scope="module")
@@ -36,59 +38,82 @@ def library() -> Library:
 def test_sagittal_hover_and_tilt() -> None:
     plant = SagittalPlant()
     m = plant.mass
-    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), 0.0, m * GRAVITY)
+    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), rq(0.0), m * GRAVITY)
     for _ in range(600):
-        plant.step(m * GRAVITY, 0.0, 1 / 600, np.zeros(3))
+        plant.step(m * GRAVITY, rq(0.0), 1 / 600, np.zeros(3))
     st = plant.state()
     np.testing.assert_allclose(st.position, [0, 0, 2.0], atol=1e-9)
     np.testing.assert_allclose(st.acceleration, 0.0, atol=1e-9)
     # a constant tilt phi with thrust m g / cos(phi): level flight accelerating at -g tan(phi) in y
     phi = 0.2
     for _ in range(1200):
-        plant.step(m * GRAVITY / math.cos(phi), phi, 1 / 600, np.zeros(3))
+        plant.step(m * GRAVITY / math.cos(phi), rq(phi), 1 / 600, np.zeros(3))
     st = plant.state()
     assert abs(st.roll - phi) < 1e-3 and abs(st.roll_rate) < 1e-2
     drag = plant.params.drag * st.velocity[1] / m
     assert abs(st.acceleration[1] - (-GRAVITY * math.tan(phi) - drag)) < 2e-2
     assert abs(st.acceleration[2]) < 2e-2 and abs(st.thrust - m * GRAVITY / math.cos(phi)) < 1e-3
-    np.testing.assert_allclose(st.body_axis, [0, -math.sin(st.roll), math.cos(st.roll)])
+    np.testing.assert_allclose(st.body_axis, [0, -math.sin(st.roll), math.cos(st.roll)], atol=1e-15)
+
+
+def test_sagittal_plant_at_any_heading_is_the_canonical_one_rotated() -> None:
+    """The plant in the vertical plane of heading psi flies the canonical trajectory turned by psi - 90 deg."""
+    rng = np.random.default_rng(0)
+    for psi in rng.uniform(-math.pi, math.pi, 4):
+        yaw = psi - math.pi / 2
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        a, b = SagittalPlant(), SagittalPlant(heading=psi)
+        m = a.mass
+        a.reset(np.array([0.0, 1.0, 2.0]), np.array([0.0, 3.0, 0.0]), rq(0.1), m * GRAVITY)
+        b.reset(R @ [0.0, 1.0, 2.0], R @ [0.0, 3.0, 0.0], rq(0.1, yaw), m * GRAVITY)
+        for k in range(300):
+            roll = 0.4 * math.sin(k / 30)
+            wind = np.array([0.0, -2.0, 0.3])
+            a.step(m * GRAVITY * 1.1, rq(roll), 1 / 600, wind)
+            b.step(m * GRAVITY * 1.1, rq(roll, yaw), 1 / 600, R @ wind)
+        sa, sb = a.state(), b.state()
+        np.testing.assert_allclose(sb.position, R @ sa.position, atol=1e-9)
+        np.testing.assert_allclose(sb.velocity, R @ sa.velocity, atol=1e-9)
+        np.testing.assert_allclose(sb.body_axis, R @ sa.body_axis, atol=1e-9)
+        assert sb.plane_angle(R @ [0.0, 1.0, 0.0]) == pytest.approx(sa.roll, abs=1e-9)
 
 
 def test_sagittal_limits_and_lag() -> None:
     plant = SagittalPlant()
     p = plant.params
-    plant.reset(np.zeros(3), np.zeros(3), 0.0, 0.0)
-    plant.step(1e3, 0.0, p.motor_time_constant, np.zeros(3))  # thrust command clipped to max_thrust
+    plant.reset(np.zeros(3), np.zeros(3), rq(0.0), 0.0)
+    plant.step(1e3, rq(0.0), p.motor_time_constant, np.zeros(3))  # thrust command clipped to max_thrust
     st = plant.state()
     assert 0.5 * p.max_thrust < st.thrust < (1 - math.exp(-1.0)) * p.max_thrust * 1.05
-    plant.reset(np.zeros(3), np.zeros(3), 0.0, p.mass * GRAVITY)
-    plant.step(p.mass * GRAVITY, 3.0, 1e-3, np.zeros(3))  # huge roll step: moment saturates
+    plant.reset(np.zeros(3), np.zeros(3), rq(0.0), p.mass * GRAVITY)
+    plant.step(p.mass * GRAVITY, rq(3.0), 1e-3, np.zeros(3))  # huge roll step: moment saturates
     assert abs(plant.state().roll_rate - p.max_moment / p.inertia * 1e-3) < 1e-6
 
 
 def test_wind_drags_towards_the_wind() -> None:
     plant = SagittalPlant()
     m = plant.mass
-    plant.reset(np.zeros(3), np.zeros(3), 0.0, m * GRAVITY)
-    plant.step(m * GRAVITY, 0.0, 1 / 600, np.array([0.0, -4.0, 0.0]))
+    plant.reset(np.zeros(3), np.zeros(3), rq(0.0), m * GRAVITY)
+    plant.step(m * GRAVITY, rq(0.0), 1 / 600, np.array([0.0, -4.0, 0.0]))
     st = plant.state()
     assert st.velocity[1] < 0.0
     assert st.acceleration[1] == pytest.approx((-4.0 - st.velocity[1]) * plant.params.drag / m, rel=1e-9)
 
 
 def test_disturbance_observer_finds_the_drag() -> None:
-    """In a constant headwind at hover the observer converges to the drag acceleration."""
-    from lodwlib.sim.trial import DisturbanceObserver
-
+    """In a constant headwind at hover the observer (told the commanded thrust only) converges to the drag."""
     plant = SagittalPlant()
     m = plant.mass
-    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), 0.0, m * GRAVITY)
-    obs = DisturbanceObserver(0.1, 1 / 30)
+    plant.reset(np.array([0.0, 0.0, 2.0]), np.zeros(3), rq(0.0), m * GRAVITY)
+    obs = DisturbanceObserver(0.1, plant.thrust_time_constant)
     wind = np.array([0.0, -5.0, 0.0])
     for _ in range(30):
+        obs.command(m * GRAVITY)
         for _ in range(20):
-            plant.step(m * GRAVITY, 0.0, 1 / 600, wind)
-        d = obs.update(plant.state(), m)
+            plant.step(m * GRAVITY, rq(0.0), 1 / 600, wind)
+        st = plant.state()
+        d = obs.update(1 / 30, st.acceleration, st.body_axis, m)
     st = plant.state()
     want = plant.params.drag * (wind - st.velocity) / m
     np.testing.assert_allclose(d, want, atol=2e-3)
@@ -98,7 +123,7 @@ def test_disturbance_observer_finds_the_drag() -> None:
 # ---------------------------------------------------------------------------------------------- world
 def test_car_ramps_to_speed_with_bounded_fluctuation() -> None:
     sc = Scenario(speed=3.0)
-    car = Car(sc, np.random.default_rng(1))
+    car = CarWorld(sc, np.random.default_rng(1))
     t = 0.0
     speeds = []
     while t < 5.0:
@@ -112,27 +137,32 @@ def test_car_ramps_to_speed_with_bounded_fluctuation() -> None:
     assert speeds[-1] == 3.0 and min(speeds) > 0
     # position integrates the velocity: 3 m/s after 2 s of ramp -> y = 3 + 3 (t - 2) + fluctuation
     assert abs(car.position[1] - (3.0 + 3.0 * (t - 2.0))) < 0.3
-    back = Car(Scenario(speed=-1.0), np.random.default_rng(1))
+    back = CarWorld(Scenario(speed=-1.0), np.random.default_rng(1))
     for _ in range(60):
         back.advance(0.05)
     assert back.nominal == -1.0
 
 
-def test_kalman_filter_converges_on_constant_velocity() -> None:
-    rng = np.random.default_rng(2)
-    kf = ConstantVelocityKF(0.5, 0.1 / math.sqrt(3))
-    v = np.array([0.0, 3.0, -0.2])
-    p0 = np.array([0.0, 1.0, 1.2])
-    errs = []
-    for i in range(300):
-        t = i / 30
-        kf.update(t, p0 + v * t + rng.uniform(-0.1, 0.1, 3))
-        errs.append(np.abs(kf.velocity - v))
-    assert np.all(np.mean(errs[-100:], axis=0) < 0.15)
-    assert np.all(kf.position_std < 0.06) and np.all(kf.velocity_std < 0.3)
-    # its std is honest: normalised velocity errors are of order 1
-    z = (kf.velocity - v) / kf.velocity_std
-    assert np.all(np.abs(z) < 4)
+def test_car_world_at_any_heading() -> None:
+    """The world at heading psi is the canonical one turned about z: same draws, rotated vectors."""
+    for psi_deg in (0.0, 37.0, 180.0, -120.0):
+        a = CarWorld(Scenario(), np.random.default_rng(7))
+        b = CarWorld(Scenario(heading_deg=psi_deg), np.random.default_rng(7))
+        yaw = math.radians(psi_deg - 90.0)
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        assert a.wind_seed == b.wind_seed
+        for k in range(90):
+            a.redraw(), b.redraw()
+            for _ in range(20):
+                a.advance(1 / 600), b.advance(1 / 600)
+            da, db = a.detect(k / 30), b.detect(k / 30)
+            np.testing.assert_allclose(db.position - [0, 0, 1.2], R @ (da.position - [0, 0, 1.2]), atol=1e-9)
+            np.testing.assert_allclose(db.normal, R @ da.normal, atol=1e-12)
+        np.testing.assert_allclose(b.velocity, R @ a.velocity, atol=1e-12)
+        np.testing.assert_allclose(b.normal, R @ a.normal, atol=1e-12)
+        # the window faces backwards: its normal's horizontal part is against the direction of travel
+        assert b.normal @ b.direction < 0 and abs(b.tangent @ b.normal) < 1e-12
 
 
 # ---------------------------------------------------------------------------------------------- stats

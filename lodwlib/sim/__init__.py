@@ -8,17 +8,19 @@ interval; ``mcnemar`` tests a paired difference.  See ``docs/simulation.md``.
 from __future__ import annotations
 
 from .plant import Plant, PlantState, SagittalParams, SagittalPlant
-from .runner import outcomes, run_trials
+from .runner import cached_library, outcomes, run_trials
 from .scenario import METHOD_ALIASES, METHODS, PLANTS, SUCCESS_BOX, Scenario, resolve_method
 from .stats import mcnemar, summarize, wilson_interval
-from .trial import DisturbanceObserver, TrialLog, TrialResult, run_trial
+from .trial import Measurement, TrialLog, TrialResult, make_controller, make_plant, perfect_sensors, run_trial
+from .world import CarWorld, TruthEstimator
 
 __all__ = [
     "METHODS",
     "METHOD_ALIASES",
     "PLANTS",
     "SUCCESS_BOX",
-    "DisturbanceObserver",
+    "CarWorld",
+    "Measurement",
     "Plant",
     "PlantState",
     "SagittalParams",
@@ -26,8 +28,13 @@ __all__ = [
     "Scenario",
     "TrialLog",
     "TrialResult",
+    "TruthEstimator",
+    "cached_library",
+    "make_controller",
+    "make_plant",
     "mcnemar",
     "outcomes",
+    "perfect_sensors",
     "resolve_method",
     "run_trial",
     "run_trials",

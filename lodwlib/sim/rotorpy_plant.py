@@ -126,6 +126,14 @@ def roll_quaternion(roll: float) -> np.ndarray:
     return np.array([math.sin(h), 0.0, 0.0, math.cos(h)])
 
 
+def _attitude(value: ArrayLike | float) -> np.ndarray:
+    """A quaternion command ``[x, y, z, w]`` (normalised), or :func:`roll_quaternion` of a roll angle."""
+    if np.ndim(value) == 0:
+        return roll_quaternion(as_finite_float(value, "roll"))
+    q = np.asarray(value, dtype=np.float64).reshape(4)
+    return q / np.linalg.norm(q)
+
+
 class RotorPyPlant:
     """RotorPy's ``Multirotor`` driven through ``cmd_ctatt`` (see the module docstring).
 
@@ -180,37 +188,47 @@ class RotorPyPlant:
         self.reset(np.zeros(3), np.zeros(3), 0.0, self.mass * GRAVITY)
 
     # -- the Plant interface -------------------------------------------------------------------------------------
-    def reset(self, position: ArrayLike, velocity: ArrayLike, roll: float, thrust: float) -> None:
+    @property
+    def thrust_time_constant(self) -> float:
+        """RotorPy's rotor time constant ``tau_m`` (s): a vehicle parameter a controller may model."""
+        return float(self.vehicle.tau_m)
+
+    def make_wind(self, mean: float, direction: ArrayLike, seed: int) -> Callable[[float], np.ndarray]:
+        """RotorPy's wind models (:func:`rotorpy_wind`)."""
+        return rotorpy_wind(mean, seed, direction=direction)
+
+    def reset(self, position: ArrayLike, velocity: ArrayLike, attitude: ArrayLike | float, thrust: float) -> None:
         """Start at rest in attitude, at this centroid state and collective thrust.
 
         Parameters
         ----------
         position, velocity : (3,) m, m/s
             World frame.
-        roll : rad
-            Attitude ``R_x(roll)``; zero body rates.
+        attitude : (4,) or rad
+            Quaternion ``[x, y, z, w]`` (body to world), or a roll angle for ``R_x(roll)``; zero body rates.
         thrust : N
             Every rotor spins at the speed giving ``thrust / 4`` (clipped to the rotor limits); no wind.
         """
         s = np.zeros(20)
         s[0:3] = as_vector3(position, "position")
         s[3:6] = as_vector3(velocity, "velocity")
-        s[6:10] = roll_quaternion(as_finite_float(roll, "roll"))
+        s[6:10] = _attitude(attitude)
         f = as_finite_float(thrust, "thrust", 0.0)
         s[16:] = min(max(math.sqrt(f / (4.0 * self._k_eta)), self._w_min), self._w_max)
         self._s = s
         self._cmd = s[16:].copy()
         self._sdot = None
 
-    def step(self, thrust_cmd: float, roll_cmd: float, dt: float, wind: ArrayLike) -> None:
+    def step(self, thrust_cmd: float, attitude_cmd: ArrayLike | float, dt: float, wind: ArrayLike) -> None:
         """Advance by ``dt`` under RotorPy's ``cmd_ctatt`` control and this wind.
 
         Parameters
         ----------
         thrust_cmd : N
             Collective thrust command (``cmd_thrust``).
-        roll_cmd : rad
-            Roll command: ``cmd_q`` is :func:`roll_quaternion` ``(roll_cmd)`` (pitch 0, yaw 0).
+        attitude_cmd : (4,) or rad
+            Attitude command ``cmd_q`` (quaternion ``[x, y, z, w]``), or a roll angle for
+            :func:`roll_quaternion` (pitch 0, yaw 0).
         dt : s
             Step (the rotor command is held over it); 1/600 s or less keeps RK4 accurate.
         wind : (3,) m/s
@@ -222,7 +240,7 @@ class RotorPyPlant:
         s[13:16] = wind
         k1 = self._cached_derivative()
         state = Multirotor._unpack_state(s)
-        control = {"cmd_thrust": float(thrust_cmd), "cmd_q": roll_quaternion(roll_cmd)}
+        control = {"cmd_thrust": float(thrust_cmd), "cmd_q": _attitude(attitude_cmd)}
         cmd = np.clip(veh.get_cmd_motor_speeds(state, control), self._w_min, self._w_max)
         if self.integrator == "solve_ivp":
             new = veh.step(state, control, dt)  # draws its rotor noise from numpy's global generator
@@ -260,11 +278,8 @@ class RotorPyPlant:
         if self._sdot is None:
             self._sdot = self.vehicle._s_dot_fn(0.0, s, self._cmd)
             self._sdot_wind = s[13:16].copy()
-        q = s[6:10]
-        b3y = 2.0 * (q[1] * q[2] - q[0] * q[3])  # RotorPy's rotate_k: third column of R(q)
-        b3z = 1.0 - 2.0 * (q[0] ** 2 + q[1] ** 2)
         return PlantState(position=s[0:3].copy(), velocity=s[3:6].copy(), acceleration=self._sdot[3:6].copy(),
-                          roll=math.atan2(-b3y, b3z), roll_rate=float(s[10]),
+                          attitude=s[6:10].copy(), body_rate=s[10:13].copy(),
                           thrust=self._k_eta * float(np.dot(s[16:], s[16:])))
 
     # -- extras --------------------------------------------------------------------------------------------------

@@ -17,17 +17,18 @@ from ..library import Library
 from .scenario import PLANTS, Scenario, resolve_method
 from .trial import TrialResult, run_trial
 
-__all__ = ["outcomes", "run_trials"]
+__all__ = ["cached_library", "outcomes", "run_trials"]
 
 
 @functools.lru_cache(maxsize=4)
-def _library(path: str | None) -> Library:
+def cached_library(path: str | None) -> Library:
+    """The library at ``path`` (``None``: the shipped one), opened once per process."""
     return Library.open(path)
 
 
 def _one(method: str, scenario: Scenario, seed: int, index: int, library_path: str | None,
          plant: str) -> TrialResult:
-    return run_trial(method, scenario, seed, index, _library(library_path), plant=plant)
+    return run_trial(method, scenario, seed, index, cached_library(library_path), plant=plant)
 
 
 def run_trials(
@@ -68,7 +69,7 @@ def run_trials(
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise InvalidInputError(f"seed must be an integer >= 0, got {seed!r}")
     path = None if library is None else os.fspath(library)
-    _library(path)  # fail here, in the caller, on a bad library file
+    cached_library(path)  # fail here, in the caller, on a bad library file
     tasks = [(method, sc, seed, i, path, plant) for i in range(trials)]
     results: list[TrialResult] = []
     it = parallel_map(_one, tasks, jobs=jobs)

@@ -62,7 +62,9 @@ class Scenario(SettingsBase):
     vel_fluct_y, vel_fluct_z : m/s
         Half-widths of the uniform velocity offsets drawn afresh every control period.
     detect_noise : m
-        Half-width of the uniform detection noise in Y and Z.
+        Half-width of the uniform detection noise along the track and vertically.
+    normal_noise_deg : deg
+        Gaussian angular noise (std) of the detected normal (0: the detector reports the true normal).
     kf_accel_std : m/s^2
         White-acceleration process noise of the constant-velocity Kalman filter.
     start_behind, start_above : m
@@ -107,6 +109,7 @@ class Scenario(SettingsBase):
     vel_fluct_y: float = 0.3
     vel_fluct_z: float = 0.1
     detect_noise: float = 0.1
+    normal_noise_deg: float = 0.0
     kf_accel_std: float = 1.5
     start_behind: float = 10.0
     start_above: float = 1.0
@@ -134,7 +137,7 @@ class Scenario(SettingsBase):
         s(self, "speed", as_finite_float(self.speed, "speed", -30.0, 30.0))
         s(self, "heading_deg", as_finite_float(self.heading_deg, "heading_deg", -360.0, 360.0))
         s(self, "car_acceleration", as_positive_float(self.car_acceleration, "car_acceleration", 20.0))
-        for name in ("vel_fluct_y", "vel_fluct_z", "detect_noise", "wind"):
+        for name in ("vel_fluct_y", "vel_fluct_z", "detect_noise", "wind", "normal_noise_deg"):
             s(self, name, as_finite_float(getattr(self, name), name, 0.0, 50.0))
         s(self, "kf_accel_std", as_positive_float(self.kf_accel_std, "kf_accel_std", 100.0))
         s(self, "start_behind", as_positive_float(self.start_behind, "start_behind", 100.0))

@@ -1,30 +1,19 @@
-"""One closed-loop perching trial: following mode, the manoeuvre at 30 Hz, impact and its verdict.
+"""One closed-loop perching trial: the world, the plant and the controller, impact and its verdict.
 
-Stages (the same gains, limits and ``T_eps`` for every method):
+A trial is given a plant, a world and a controller (objects built by factories, so that an
+ablation is configuration): every control period (30 Hz) it reads the plant's state through a
+sensor model (default: the truth), asks the world for a detection, and hands both to the
+:class:`~lodwlib.controller.PerchingController`, whose setpoint (collective thrust and
+attitude) the plant then flies for ``substeps`` integration steps.  The controller is the one a
+flight stack embeds: the simulation holds no control logic of its own.  It only decides when
+the perch starts (:meth:`~lodwlib.controller.PerchingController.engage`: when the car's speed
+first reaches ``start_speed_fraction`` of its nominal speed, as the paper's start) and judges
+the impact.
 
-* **Following**: the quadrotor holds ``start_behind`` behind and ``start_above``
-  above the estimated contact point, at its estimated velocity, until the car's
-  speed first reaches ``start_speed_fraction`` of the nominal speed.
-* **Position-velocity tracking** of the planned trajectory while the planner is
-  not in the attitude stage: ``a_cmd = a_ref + kp (p_ref - p) + kd (v_ref - v) - d``
-  with ``d`` the :class:`DisturbanceObserver`'s external acceleration (drag, wind),
-  thrust ``m |a_cmd + g e3|`` and roll ``atan2(-a_y, a_z + g)`` of it.  The command
-  is held over the control period, so ``a_ref`` is the plan's at mid-period, and
-  the planner starts each replan from the measured position and velocity and the
-  *planned* acceleration (from a measured one, lagging the held command, the
-  plan's jerk ramp would restart every cycle and never build up).
-* **Attitude tracking** (planner status ``ATTITUDE_STAGE``, ``T_f < T_eps``): roll
-  follows the planned ``phi(t) = atan2(-a_y, a_z + g)`` without position
-  feedback; the thrust is the planned ``f_p`` (AT) plus, for TR, the
-  :class:`~lodwlib.ThrustRegulator`'s compensation ``f_o``.  Roll and ``f_p`` are
-  sampled at the same led time (like thrust and roll of the tracking stage, which
-  both come from one ``a_cmd``); the regulator is told that lead (``thrust_lead``),
-  the observer's ``d`` (unless ``Scenario.regulator_disturbance`` is off) and the
-  control period as its shortest horizon (``min_horizon``).
-
-Impact is the first crossing of the surface plane by the contact point (``l``
-below the centroid along the body axis), found at the integration rate and
-interpolated between steps.  Success exactly as the paper (:data:`SUCCESS_BOX`).
+Impact is the first crossing of the surface plane by the contact point (``l`` below the
+centroid along the body axis), found at the integration rate and interpolated between steps.
+Success exactly as the paper (:data:`SUCCESS_BOX`); ``phi_error`` is the angle of the body axis
+in the car's vertical plane minus ``phi_s`` (the paper's roll error at the canonical heading).
 """
 
 from __future__ import annotations
@@ -32,21 +21,37 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ..constants import GRAVITY
-from ..dynamics import surface_frame
+from ..controller import ControllerSettings, PerchingController, Stage
 from ..errors import InvalidInputError
+from ..estimator import SurfaceEstimator
 from ..library import Library
-from ..planner import Planner, PlannerSettings, PlanStatus, SurfacePrediction
-from ..regulator import ThrustRegulator
-from .plant import Plant, PlantState, SagittalPlant
+from ..planner import PlannerSettings, PlanStatus
+from .plant import Plant, PlantState, SagittalPlant, roll_heading_quaternion
 from .scenario import SUCCESS_BOX, Scenario, resolve_method
-from .world import Car, ConstantVelocityKF, wind_at
+from .world import CarWorld, TruthEstimator
 
-__all__ = ["DisturbanceObserver", "TrialLog", "TrialResult", "make_plant", "make_wind", "run_trial"]
+__all__ = ["Measurement", "TrialLog", "TrialResult", "make_controller", "make_plant", "perfect_sensors",
+           "run_trial"]
+
+
+class Measurement(NamedTuple):
+    """What the controller is told about the vehicle (a sensor model's output)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    attitude: np.ndarray
+    body_rate: np.ndarray
+    acceleration: np.ndarray | None
+
+
+def perfect_sensors(state: PlantState, t: float) -> Measurement:
+    """The default sensor model: the plant's true state (acceleration included)."""
+    return Measurement(state.position, state.velocity, state.attitude, state.body_rate, state.acceleration)
 
 
 @dataclass(frozen=True)
@@ -99,14 +104,15 @@ class TrialLog:
     plans: list = field(default_factory=list)  # (t, trajectory, waypoints) of every PLANNED step
 
 
-def make_plant(name: str, rng: np.random.Generator) -> Plant:
+def make_plant(name: str, rng: np.random.Generator, heading: float = math.pi / 2) -> Plant:
     """The plant by name (``"sagittal"`` or ``"rotorpy"``, the latter needs ``lodwlib[rotorpy]``).
 
-    RotorPy's rotor-speed noise (if the vehicle has any) is seeded by a child of ``rng``
-    (``rng.spawn``: it does not advance ``rng``'s own stream, the car's).
+    The sagittal plant moves in the vertical plane of the car's ``heading`` (rad).  RotorPy's
+    rotor-speed noise (if the vehicle has any) is seeded by a child of ``rng`` (``rng.spawn``: it
+    does not advance ``rng``'s own stream, the car's).
     """
     if name == "sagittal":
-        return SagittalPlant()
+        return SagittalPlant(heading=heading)
     if name == "rotorpy":
         from .rotorpy_plant import RotorPyPlant
 
@@ -114,163 +120,158 @@ def make_plant(name: str, rng: np.random.Generator) -> Plant:
     raise InvalidInputError(f"plant must be 'sagittal' or 'rotorpy', got {name!r}")
 
 
-def make_wind(plant: str, mean: float, seed: int) -> Callable[[float], np.ndarray]:
-    """The trial's wind of time: RotorPy's wind models on that plant, :func:`wind_at` gusts on the sagittal one."""
-    if plant == "rotorpy":
-        from .rotorpy_plant import rotorpy_wind
+def make_controller(method: str, scenario: Scenario, library: Library, plant: Plant,
+                    world: CarWorld) -> PerchingController:
+    """The trial's controller for ``method`` with the scenario's settings (the default controller factory).
 
-        return rotorpy_wind(mean, seed)
-    phases = np.random.default_rng(seed).uniform(0.0, 2.0 * math.pi, 3)
-    return lambda t: wind_at(mean, t, phases)
-
-
-#: ``g e3`` (m/s^2), added back to the measured acceleration by :class:`DisturbanceObserver`.
-_GRAVITY_UP = np.array([0.0, 0.0, GRAVITY])
-
-
-class DisturbanceObserver:
-    """The external acceleration (drag, wind): measured acceleration minus the thrust's, low-passed.
-
-    ``d = a - (f/m) b3 + g e3``, filtered with a first-order lag of ``time_constant`` (s) at the
-    control ``period`` (s).  The tracking controller of every method subtracts it from its
-    command, so the unmodelled drag of the plant does not build a lag behind the plan; TR's model
-    holds it constant over its horizon (unless ``Scenario.regulator_disturbance`` is off).
+    ``oracle`` is OW+TR told the true current surface state (:class:`~lodwlib.sim.world.TruthEstimator`);
+    the others estimate it from the detections with a :class:`~lodwlib.estimator.SurfaceEstimator`.
+    The observer models the plant's rotor lag (``plant.thrust_time_constant``), a vehicle parameter.
     """
+    sc = scenario
+    method = resolve_method(method)
+    settings = ControllerSettings(
+        follow_behind=sc.start_behind, follow_above=sc.start_above, tracking_kp=sc.tracking_kp,
+        tracking_kd=sc.tracking_kd, attitude_lead=sc.attitude_lead,
+        disturbance_time_constant=sc.disturbance_time_constant,
+        thrust_time_constant=float(getattr(plant, "thrust_time_constant", 0.0)),
+        regulation_bound=sc.regulation_bound, regulator_disturbance=sc.regulator_disturbance,
+        at_feedforward=sc.at_feedforward)
+    if method == "oracle":
+        estimator: Any = TruthEstimator(world)
+        method = "ow+tr"
+    else:
+        estimator = SurfaceEstimator(accel_std=sc.kf_accel_std, position_std=sc.detect_noise / math.sqrt(3.0))
+    return PerchingController(plant.mass, library=library, method=method, control_period=sc.period,
+                              settings=settings, planner_settings=PlannerSettings(time_budget=None),
+                              estimator=estimator)
 
-    def __init__(self, time_constant: float, period: float) -> None:
-        self.alpha = period / (time_constant + period)
-        self.estimate = np.zeros(3)
 
-    def update(self, st: PlantState, mass: float) -> np.ndarray:
-        """Fuse one measurement; returns the current estimate (3,) m/s^2."""
-        measured = st.acceleration - st.thrust / mass * st.body_axis + _GRAVITY_UP
-        self.estimate = (1.0 - self.alpha) * self.estimate + self.alpha * measured
-        return self.estimate
-
-
-def _thrust_roll(a_cmd: np.ndarray, mass: float) -> tuple[float, float]:
-    cy, cz = float(a_cmd[1]), float(a_cmd[2]) + GRAVITY
-    return mass * math.hypot(cy, cz), math.atan2(-cy, cz)
-
-
-def _track(sc: Scenario, mass: float, st: PlantState, p_ref: np.ndarray, v_ref: np.ndarray,
-           a_ref: np.ndarray, disturbance: np.ndarray) -> tuple[float, float]:
-    a_cmd = a_ref + sc.tracking_kp * (p_ref - st.position) + sc.tracking_kd * (v_ref - st.velocity) - disturbance
-    return _thrust_roll(a_cmd, mass)
+#: A controller factory: ``(scenario, library, plant, world) -> PerchingController``.
+ControllerFactory = Callable[[Scenario, Library, Plant, CarWorld], PerchingController]
 
 
 def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: Library,
-              plant: str = "sagittal", log: TrialLog | None = None) -> TrialResult:
-    """Run trial ``index`` of the study seeded ``seed`` with ``method`` (see the module docstring)."""
-    method = resolve_method(method)
+              plant: str | Callable[[Scenario, np.random.Generator], Plant] = "sagittal",
+              log: TrialLog | None = None, *, controller: ControllerFactory | None = None,
+              world: Callable[[Scenario, np.random.Generator], CarWorld] | None = None,
+              sensors: Callable[[PlantState, float], Measurement] = perfect_sensors) -> TrialResult:
+    """Run trial ``index`` of the study seeded ``seed`` (see the module docstring).
+
+    Parameters
+    ----------
+    method : str
+        The method's name (the result's label; with ``controller=None`` it also selects the
+        controller: :func:`make_controller`).
+    scenario : Scenario
+    seed, index : int
+        The trial draws all its randomness from ``numpy.random.default_rng([seed, index])``:
+        the car, its detections and the wind (in this order), then the plant's own stream
+        (spawned): identical for every method.
+    library : Library
+    plant : str or callable
+        ``"sagittal"``, ``"rotorpy"`` or a factory ``(scenario, rng) -> Plant``.
+    log : TrialLog, optional
+        Filled with the control-rate samples.
+    controller : callable, optional
+        A factory ``(scenario, library, plant, world) -> PerchingController`` (default:
+        :func:`make_controller` for ``method``).
+    world : callable, optional
+        A factory ``(scenario, rng) -> CarWorld`` (default :class:`CarWorld`).
+    sensors : callable
+        The sensor model ``(plant_state, t) -> Measurement`` (default :func:`perfect_sensors`).
+    """
+    label = method if controller is not None else resolve_method(method)
     sc = scenario
     rng = np.random.default_rng([seed, index])
-    car = Car(sc, rng)
-    wind = make_wind(plant, sc.wind, int(rng.integers(2**32)))
-    quad = make_plant(plant, rng)
+    car = (world or CarWorld)(sc, rng)
+    quad = make_plant(plant, rng, sc.heading) if isinstance(plant, str) else plant(sc, rng)
+    wind = quad.make_wind(sc.wind, -car.direction, car.wind_seed)
+    ctrl = (controller or _default_controller(label))(sc, library, quad, car)
     m = quad.mass
     phi_s = sc.inclination
-    z_s, y_s = surface_frame(phi_s)
-    scan = library.spec.scan
-    kf = ConstantVelocityKF(sc.kf_accel_std, sc.detect_noise / math.sqrt(3.0))
-    planner = Planner(library, method="te" if method.startswith("te") else "ow",
-                      settings=PlannerSettings(time_budget=None))
-    regulated = method in ("ow+tr", "te+tr", "oracle")
-    dt, period = sc.dt, sc.period
-    lead = 0.5 * period + sc.attitude_lead  # the command is held over the period and the attitude loop lags
-    reg = ThrustRegulator(m, -sc.regulation_bound * m * GRAVITY, sc.regulation_bound * m * GRAVITY,
-                          control_period=sc.period, max_thrust=library.spec.limits.thrust_to_weight * m * GRAVITY,
-                          scan=scan, method="tr" if regulated else "at", thrust_lead=lead,
-                          min_horizon=period)
-    offset = np.array([0.0, -sc.start_behind, sc.start_above])
-    quad.reset(car.position + offset, car.velocity, 0.0, m * GRAVITY)
+    z_s, y_s, u = car.normal, car.tangent, car.direction
+    contact_offset = library.spec.scan.contact_offset
+    ground = library.spec.limits.ground_height
+    dt = sc.dt
+    start_yaw = math.atan2(-float(u[0]), float(u[1]))  # body x across the track (0 at the canonical heading)
+    offset = sc.start_behind * -u + np.array([0.0, 0.0, sc.start_above])
+    quad.reset(car.position + offset, car.velocity, roll_heading_quaternion(0.0, start_yaw), m * GRAVITY)
     t = 0.0
     started = abs(sc.speed) < sc.slow_speed
     t_start = 0.0 if started else math.nan
+    if started:
+        ctrl.engage(t)
     solved: list[float] = []
     min_tf = min_dis = math.nan
     statuses: dict[str, int] = {}
-    attitude = False
-    res = None
-    prev_d = float((quad.state().position - scan.contact_offset * quad.state().body_axis - car.position) @ z_s)
-    observer = DisturbanceObserver(sc.disturbance_time_constant, period)
+    st0 = quad.state()
+    prev_d = float((st0.position - contact_offset * st0.body_axis - car.position) @ z_s)
     while True:
         st = quad.state()
-        dist = observer.update(st, m)
-        kf.update(t, car.detect())
+        meas = sensors(st, t)
+        detection = car.detect(t)
         if not started and abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed):
             started, t_start = True, t
+            ctrl.engage(t)
         if started and t - t_start > sc.timeout:
-            return _result(method, index, False, "timeout", None, min_tf, min_dis, solved, statuses)
-        if method == "oracle":
-            surf = SurfacePrediction(t, car.position, car.velocity, phi_s)
-        else:
-            surf = SurfacePrediction(t, kf.position, kf.velocity, phi_s, kf.position_std, kf.velocity_std)
-        if not started:
-            thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3), dist)
-        else:
-            if not attitude:
-                # replan from the measured position and velocity and the planned acceleration: the
-                # 30 Hz command holds the acceleration over a period, so a measured one lags the plan's
-                # jerk and replanning from it would never ramp up (acceleration continuity)
-                x0 = st.state9
-                if res is not None and res.trajectory is not None:
-                    x0[6:9] = res.trajectory.sample(t)[2]
-                res = planner.step(t, x0, surf)
-                statuses[str(res.status)] = statuses.get(str(res.status), 0) + 1
-                if res.status == PlanStatus.PLANNED:
-                    solved.append(res.T_f)
-                    min_tf, min_dis = res.T_f, float(np.linalg.norm(st.position - car.position))
-                    if log is not None:
-                        log.plans.append((t, res.trajectory, res.waypoints))
-                attitude = res.status == PlanStatus.ATTITUDE_STAGE
-            assert res is not None
-            if res.trajectory is None:  # HOLD: keep following
-                thrust, roll = _track(sc, m, st, surf.position + offset, surf.velocity, np.zeros(3), dist)
-            elif attitude:
-                # roll and planned thrust f_p of the plan at the same (led) time; TR adds its f_o,
-                # predicted with that f_p and the observed disturbance
-                a = res.trajectory.sample(t + lead)[2]
-                roll = math.atan2(-a[1], a[2] + GRAVITY)
-                thrust = reg.command(t, st.state9, st.roll, st.roll_rate, res, surf,
-                                     disturbance=dist if sc.regulator_disturbance else None).thrust
-                if sc.at_feedforward and not regulated:  # ablation: cancel d along the body axis
-                    thrust = max(0.0, thrust - m * float(dist @ st.body_axis))
-            else:
-                # feedforward: the planned acceleration `lead` ahead (held command, attitude-loop lag)
-                p_ref, v_ref, _, _ = res.trajectory.sample(t)
-                a_ref = res.trajectory.sample(t + lead)[2]
-                thrust, roll = _track(sc, m, st, p_ref, v_ref, a_ref, dist)
+            return _result(label, index, False, "timeout", None, min_tf, min_dis, solved, statuses)
+        sp = ctrl.update(t, meas.position, meas.velocity, meas.attitude, detection, body_rate=meas.body_rate,
+                         acceleration=meas.acceleration)
+        res = sp.plan
+        if res is not None:
+            statuses[str(res.status)] = statuses.get(str(res.status), 0) + 1
+            if res.status == PlanStatus.PLANNED:
+                solved.append(res.T_f)
+                min_tf, min_dis = res.T_f, float(np.linalg.norm(st.position - car.position))
+                if log is not None:
+                    log.plans.append((t, res.trajectory, res.waypoints))
+        if sp.stage == Stage.ABORT:
+            return _result(label, index, False, sp.reason, None, min_tf, min_dis, solved, statuses)
         if log is not None:
             log.t.append(t)
             log.quad.append(st.state9)
-            log.roll.append(st.roll)
+            log.roll.append(st.plane_angle(u))
             log.thrust.append(st.thrust)
             log.surface.append(car.position.copy())
-            log.status.append(str(res.status) if (started and res is not None) else "following")
+            log.status.append(str(sp.stage) if started else "following")
         car.redraw()
         for _ in range(sc.substeps):
             car.advance(dt)
-            quad.step(thrust, roll, dt, wind(t))
+            quad.step(sp.thrust, sp.attitude, dt, wind(t))
             t += dt
             st = quad.state()
-            if st.position[2] <= library.spec.limits.ground_height:
-                return _result(method, index, False, "hit the ground", None, min_tf, min_dis, solved, statuses)
-            rel = st.position - scan.contact_offset * st.body_axis - car.position
+            if st.position[2] <= ground:
+                return _result(label, index, False, "hit the ground", None, min_tf, min_dis, solved, statuses)
+            rel = st.position - contact_offset * st.body_axis - car.position
             d = float(rel @ z_s)
             if d <= 0.0 < prev_d:
-                impact = _impact(rel, d, st, car, y_s, z_s, phi_s, t - t_start)
+                impact = _impact(rel, d, st, car, y_s, z_s, u, phi_s, t - t_start)
                 if abs(impact["p_ry"]) > sc.surface_extent:
-                    return _result(method, index, False, "missed the surface", impact, min_tf, min_dis, solved,
+                    return _result(label, index, False, "missed the surface", impact, min_tf, min_dis, solved,
                                    statuses)
                 bad = [k for k, (lo, hi) in SUCCESS_BOX.items() if not lo <= impact[k] <= hi]
                 reason = "success" if not bad else "impact outside the box: " + ", ".join(bad)
-                return _result(method, index, not bad, reason, impact, min_tf, min_dis, solved, statuses)
+                return _result(label, index, not bad, reason, impact, min_tf, min_dis, solved, statuses)
             prev_d = d
 
 
-def _impact(rel: np.ndarray, d: float, st: PlantState, car: Car, y_s: np.ndarray, z_s: np.ndarray, phi_s: float,
-            t: float) -> dict[str, Any]:
+@dataclass(frozen=True)
+class _MethodController:
+    """The default controller factory of a method (picklable)."""
+
+    method: str
+
+    def __call__(self, scenario: Scenario, library: Library, plant: Plant, world: CarWorld) -> PerchingController:
+        return make_controller(self.method, scenario, library, plant, world)
+
+
+def _default_controller(method: str) -> ControllerFactory:
+    return _MethodController(method)
+
+
+def _impact(rel: np.ndarray, d: float, st: PlantState, car: CarWorld, y_s: np.ndarray, z_s: np.ndarray,
+            u: np.ndarray, phi_s: float, t: float) -> dict[str, Any]:
     """The impact state, with the contact point moved back onto the plane (linear in the last step)."""
     v_rel = st.velocity - car.velocity
     # the last step moved the contact point by about v_rel * dt along the normal: undo the overshoot
@@ -278,7 +279,7 @@ def _impact(rel: np.ndarray, d: float, st: PlantState, car: Car, y_s: np.ndarray
     back = d / v_rn if v_rn < 0.0 else 0.0
     on_plane = rel - back * v_rel
     return {"p_ry": float(on_plane @ y_s), "v_r_tau": float(v_rel @ y_s), "v_rn": v_rn,
-            "phi_error": float(st.roll - phi_s), "time": float(t)}
+            "phi_error": float(st.plane_angle(u) - phi_s), "time": float(t)}
 
 
 def _result(method: str, index: int, success: bool, reason: str, impact: dict | None, min_tf: float,

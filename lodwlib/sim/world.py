@@ -1,51 +1,80 @@
-"""The simulated world: the car carrying the surface, its detection, and the Kalman filter.
+"""The simulated world: the car carrying the surface, its detector, the wind, and an oracle estimator.
 
-* :class:`Car`: accelerates from rest at ``car_acceleration`` to its nominal
-  speed along +Y; every control period a velocity offset is drawn afresh from
-  ``U(-vel_fluct_y, vel_fluct_y)`` (Y) and ``U(-vel_fluct_z, vel_fluct_z)`` (Z);
-  the position integrates that velocity.  The contact point starts at
-  ``(0, 0, height)``.
-* :meth:`Car.detect`: the true contact point plus ``U(-detect_noise, detect_noise)``
-  in Y and Z.
-* :class:`ConstantVelocityKF`: per axis, state ``[p, v]`` with white-acceleration
-  process noise; what every planner is told (position, velocity and their std).
+* :class:`CarWorld`: the car accelerates from rest at ``car_acceleration`` to its nominal
+  speed along its heading ``psi`` (the horizontal unit ``u = R_z(psi - pi/2) e_y``); every
+  control period a velocity offset is drawn afresh from ``U(-vel_fluct_y, vel_fluct_y)``
+  (along ``u``) and ``U(-vel_fluct_z, vel_fluct_z)`` (vertical); the position integrates that
+  velocity.  The contact point starts at ``(0, 0, height)``; the window's outward normal is
+  the canonical ``(0, -sin phi_s, cos phi_s)`` turned to the heading.
+* :meth:`CarWorld.detect`: a :class:`~lodwlib.estimator.Detection` of the true contact
+  point plus ``U(-detect_noise, detect_noise)`` along ``u`` and vertically, and of the normal
+  (turned by ``normal_noise_deg`` of Gaussian angular noise when that is set).
+* :func:`sinusoid_wind`: the sagittal plant's wind (three sinusoidal gusts of 20 % of the mean).
+* :class:`TruthEstimator`: the oracle's estimator (the true current surface state).
+
+At the canonical heading (90 deg) every number is the one of the paper's +Y world, drawn from
+the random stream in the same order.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
+from ..dynamics import heading_rotation
+from ..estimator import Detection
+from ..planner import SurfacePrediction
 from .scenario import Scenario
 
-__all__ = ["Car", "ConstantVelocityKF", "INITIAL_VELOCITY_STD", "wind_at"]
+__all__ = ["CarWorld", "TruthEstimator", "sinusoid_wind"]
 
-#: Standard deviation (m/s) of the filter's initial velocity (zero: the car starts at rest).
-INITIAL_VELOCITY_STD: float = 0.5
+_E3 = np.array([0.0, 0.0, 1.0])
 
 
-class Car:
-    """Surface motion of one trial (all randomness from ``rng``)."""
+class CarWorld:
+    """Surface motion and detection of one trial (all randomness from ``rng``).
+
+    Attributes
+    ----------
+    position, velocity : (3,)
+        True contact point (m) and its velocity (m/s).
+    normal, tangent : (3,)
+        The window's outward normal ``Z_s`` and its upward tangent ``Y_s`` (world frame).
+    direction : (3,)
+        The car's horizontal direction of travel ``u``.
+    nominal : m/s
+        The current nominal speed (ramping to ``scenario.speed``).
+    wind_seed : int
+        Seed of the trial's gusts (drawn from ``rng`` right after the car's first offset).
+    """
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
         self.sc = scenario
         self.rng = rng
+        H = heading_rotation(scenario.heading)
+        self.direction = H[:, 1].copy()
+        phi = scenario.inclination
+        self.normal = H @ np.array([0.0, -math.sin(phi), math.cos(phi)])
+        self.tangent = H @ np.array([0.0, math.cos(phi), math.sin(phi)])
         self.position = np.array([0.0, 0.0, scenario.height])
-        self.nominal = 0.0  # current nominal speed (accelerating towards scenario.speed)
+        self.nominal = 0.0
         self.offset = np.zeros(3)
         self.redraw()
+        self.wind_seed = int(rng.integers(2**32))
 
     @property
     def velocity(self) -> np.ndarray:
-        """True velocity (m/s): nominal along +Y plus the current offset."""
-        return np.array([0.0, self.nominal, 0.0]) + self.offset
+        """True velocity (m/s): nominal along the heading plus the current offset."""
+        return self.direction * self.nominal + self.offset
 
     def redraw(self) -> None:
         """Draw a new velocity offset (called every control period)."""
         sc = self.sc
-        self.offset = np.array([0.0, self.rng.uniform(-sc.vel_fluct_y, sc.vel_fluct_y),
-                                self.rng.uniform(-sc.vel_fluct_z, sc.vel_fluct_z)])
+        along = self.rng.uniform(-sc.vel_fluct_y, sc.vel_fluct_y)
+        up = self.rng.uniform(-sc.vel_fluct_z, sc.vel_fluct_z)
+        self.offset = self.direction * along + _E3 * up
 
     def advance(self, dt: float) -> None:
         """Move by ``dt`` (the nominal speed ramps at ``car_acceleration``)."""
@@ -53,80 +82,56 @@ class Car:
         step = self.sc.car_acceleration * dt
         v0 = self.nominal
         v1 = min(v0 + step, target) if target >= v0 else max(v0 - step, target)
-        self.position = self.position + np.array([0.0, 0.5 * (v0 + v1), 0.0]) * dt + self.offset * dt
+        self.position = self.position + self.direction * (0.5 * (v0 + v1) * dt) + self.offset * dt
         self.nominal = v1
 
-    def detect(self) -> np.ndarray:
-        """A detection of the contact point (m)."""
-        d = self.sc.detect_noise
-        return self.position + np.array([0.0, self.rng.uniform(-d, d), self.rng.uniform(-d, d)])
+    def detect(self, t: float) -> Detection:
+        """A detection at time ``t`` (s) of the contact point (m) and the normal."""
+        sc = self.sc
+        d = sc.detect_noise
+        along = self.rng.uniform(-d, d)
+        up = self.rng.uniform(-d, d)
+        position = self.position + self.direction * along + _E3 * up
+        normal = self.normal
+        if sc.normal_noise_deg > 0.0:
+            tilt = self.rng.normal(scale=math.radians(sc.normal_noise_deg), size=2)
+            across = np.cross(normal, self.tangent)
+            normal = normal + tilt[0] * self.tangent + tilt[1] * across
+            normal = normal / math.sqrt(float(normal @ normal))
+        return Detection(time=t, position=position, normal=normal, position_std=d / math.sqrt(3.0),
+                         normal_std=math.radians(sc.normal_noise_deg) if sc.normal_noise_deg > 0.0 else None)
 
 
-class ConstantVelocityKF:
-    """Constant-velocity Kalman filter on the three axes (independent, identical models).
+class TruthEstimator:
+    """The oracle's surface estimator: the world's true current surface state, always healthy."""
 
-    Parameters
-    ----------
-    accel_std : m/s^2
-        White-acceleration process noise.
-    meas_std : m
-        Detection noise standard deviation (``half_width / sqrt(3)`` for uniform noise).
+    def __init__(self, world: CarWorld) -> None:
+        self.world = world
+
+    def update(self, detection: object) -> bool:
+        return True
+
+    def healthy(self, t: float) -> bool:
+        return True
+
+    def predict(self, t: float) -> SurfacePrediction:
+        w = self.world
+        return SurfacePrediction(t, w.position.copy(), w.velocity, normal=w.normal)
+
+
+def sinusoid_wind(mean: float, direction: np.ndarray, seed: int) -> Callable[[float], np.ndarray]:
+    """Wind of ``mean`` m/s along the unit ``direction`` with gusts: three sinusoids of 20 % of the mean.
+
+    The gust phases are drawn from ``numpy.random.default_rng(seed)``.
     """
+    phases = np.random.default_rng(seed).uniform(0.0, 2.0 * math.pi, 3)
+    u = np.asarray(direction, dtype=np.float64)
 
-    def __init__(self, accel_std: float, meas_std: float) -> None:
-        self.q = accel_std**2
-        self.r = max(meas_std, 1e-6) ** 2
-        self.x: np.ndarray | None = None  # (2, 3): p, v per axis
-        self.P: np.ndarray | None = None  # (3, 2, 2)
-        self.time = math.nan
+    def wind(t: float) -> np.ndarray:
+        if mean == 0.0:
+            return np.zeros(3)
+        gust = 0.2 * mean * (math.sin(0.7 * t + phases[0]) + math.sin(1.9 * t + phases[1])
+                             + math.sin(4.3 * t + phases[2]))
+        return u * (mean + gust)
 
-    def update(self, t: float, z: np.ndarray) -> None:
-        """Predict to time ``t`` and fuse the detection ``z`` (3,)."""
-        if self.x is None:
-            self.x = np.stack([np.asarray(z, dtype=float), np.zeros(3)])
-            self.P = np.tile(np.diag([self.r, INITIAL_VELOCITY_STD**2]), (3, 1, 1))
-            self.time = t
-            return
-        assert self.P is not None
-        dt = t - self.time
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        Q = self.q * np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt * dt]])
-        x = F @ self.x
-        P = F @ self.P @ F.T + Q
-        S = P[:, 0, 0] + self.r  # (3,)
-        K = P[:, :, 0] / S[:, None]  # (3, 2)
-        innov = np.asarray(z, dtype=float) - x[0]
-        x = x + (K * innov[:, None]).T
-        P = P - K[:, :, None] * P[:, 0:1, :]
-        self.x, self.P, self.time = x, P, t
-
-    @property
-    def position(self) -> np.ndarray:
-        assert self.x is not None
-        return self.x[0].copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        assert self.x is not None
-        return self.x[1].copy()
-
-    @property
-    def position_std(self) -> np.ndarray:
-        assert self.P is not None
-        return np.sqrt(self.P[:, 0, 0])
-
-    @property
-    def velocity_std(self) -> np.ndarray:
-        assert self.P is not None
-        return np.sqrt(self.P[:, 1, 1])
-
-
-def wind_at(mean: float, t: float, phases: np.ndarray) -> np.ndarray:
-    """Headwind (along -Y) of ``mean`` m/s with gusts: three sinusoids of 20 % of the mean each.
-
-    ``phases`` (3,) are the trial's random gust phases (rad).
-    """
-    if mean == 0.0:
-        return np.zeros(3)
-    gust = 0.2 * mean * (math.sin(0.7 * t + phases[0]) + math.sin(1.9 * t + phases[1]) + math.sin(4.3 * t + phases[2]))
-    return np.array([0.0, -(mean + gust), 0.0])
+    return wind

@@ -1,0 +1,128 @@
+"""Attitude conventions of the runtime: unit quaternions, thrust direction, yaw, body rates.
+
+Quaternions are scalar last ``[x, y, z, w]`` (scipy's and RotorPy's convention) and rotate
+body to world; the body frame is FLU (x forward, y left, z up: the thrust axis ``b3``), the
+world frame ENU (z up).  A flight controller's attitude setpoint is built from a desired
+thrust direction ``b3`` and a yaw ``psi`` as in the geometric controllers of the field
+(Lee, Leok and McClamroch; Mellinger and Kumar): ``b2 = b3 x x_c / |b3 x x_c|`` with
+``x_c = (cos psi, sin psi, 0)``, ``b1 = b2 x b3``, ``R = [b1 b2 b3]``.  For ``psi = 0`` and
+``b3 = (0, -sin phi, cos phi)`` this is the paper's roll ``R_x(phi)``.
+
+Plain float arithmetic on small arrays (these run every control cycle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "attitude_from_thrust",
+    "body_axis",
+    "body_rate_feedforward",
+    "matrix_to_quaternion",
+    "quaternion_to_matrix",
+    "yaw_of",
+]
+
+#: Below this ``|b3 x x_c|`` (the thrust axis nearly along the yaw direction) the yaw is taken
+#: from ``y_c = (-sin psi, cos psi, 0)`` instead.
+YAW_SINGULARITY_TOL: float = 1e-6
+#: Thrust accelerations below this norm (m/s^2) give no body-rate feed-forward (free fall).
+MIN_THRUST_ACCEL: float = 1e-3
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix ``(3, 3)`` of a quaternion ``[x, y, z, w]`` (normalised here)."""
+    x, y, z, w = (float(c) for c in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Quaternion ``[x, y, z, w]`` (``w >= 0``) of a rotation matrix ``(3, 3)`` (Shepperd's method)."""
+    m = R
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    out = np.array(q)
+    out /= math.sqrt(float(out @ out))
+    return -out if out[3] < 0.0 else out
+
+
+def body_axis(q: np.ndarray) -> np.ndarray:
+    """The thrust axis ``b3`` (third column of the rotation), ``(3,)``, of a quaternion ``[x, y, z, w]``."""
+    x, y, z, w = (float(c) for c in q)
+    n2 = x * x + y * y + z * z + w * w
+    return np.array([2.0 * (x * z + y * w) / n2, 2.0 * (y * z - x * w) / n2, 1.0 - 2.0 * (x * x + y * y) / n2])
+
+
+def yaw_of(q: np.ndarray) -> float:
+    """Yaw (rad) of the body x axis projected on the horizontal plane (``atan2(R10, R00)``)."""
+    R = quaternion_to_matrix(q)
+    return math.atan2(float(R[1, 0]), float(R[0, 0]))
+
+
+def attitude_from_thrust(direction: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """The attitude whose thrust axis is ``direction`` with the body x axis's heading at ``yaw``.
+
+    Parameters
+    ----------
+    direction : (3,)
+        Desired thrust axis (any positive length; e.g. the thrust acceleration ``a + g e3``).
+    yaw : rad
+
+    Returns
+    -------
+    q : (4,)
+        Quaternion ``[x, y, z, w]``, body (FLU) to world.
+    R : (3, 3)
+        The same rotation as a matrix (columns ``b1, b2, b3``).
+    """
+    b3 = np.asarray(direction, dtype=np.float64)
+    b3 = b3 / math.sqrt(float(b3 @ b3))
+    c, s = math.cos(yaw), math.sin(yaw)
+    b2 = np.cross(b3, np.array([c, s, 0.0]))
+    n = math.sqrt(float(b2 @ b2))
+    if n < YAW_SINGULARITY_TOL:  # thrust along the yaw direction: use y_c
+        b1 = np.cross(np.array([-s, c, 0.0]), b3)
+        b1 /= math.sqrt(float(b1 @ b1))
+        b2 = np.cross(b3, b1)
+    else:
+        b2 /= n
+        b1 = np.cross(b2, b3)
+    R = np.column_stack([b1, b2, b3])
+    return matrix_to_quaternion(R), R
+
+
+def body_rate_feedforward(R: np.ndarray, thrust_accel: np.ndarray, jerk: np.ndarray) -> np.ndarray:
+    """Body rates (rad/s, body FLU axes) that turn the thrust axis as the planned jerk does (no yaw rate).
+
+    With ``c = a + g e3`` and ``b3 = c / |c|``, ``b3' = (I - b3 b3^T) j / |c|`` and the world
+    rate is ``w = b3 x b3'``; returned in body axes, ``R^T w``.  Zero below
+    :data:`MIN_THRUST_ACCEL`.
+    """
+    c = np.asarray(thrust_accel, dtype=np.float64)
+    n = math.sqrt(float(c @ c))
+    if n < MIN_THRUST_ACCEL:
+        return np.zeros(3)
+    b3 = c / n
+    j = np.asarray(jerk, dtype=np.float64)
+    db3 = (j - float(j @ b3) * b3) / n
+    return R.T @ np.cross(b3, db3)

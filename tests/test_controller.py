@@ -1,0 +1,272 @@
+"""PerchingController: stages, failsafes, yaw invariance, and a fuzz test of update()."""
+
+import math
+
+import numpy as np
+import pytest
+
+from lodwlib import Detection, InvalidInputError, Library, PerchingController, Stage
+from lodwlib.attitude import attitude_from_thrust, body_axis, quaternion_to_matrix
+from lodwlib.constants import GRAVITY
+from lodwlib.controller import ControllerSettings
+from lodwlib.planner import PlannerSettings
+
+PHI = math.radians(70.0)
+LEVEL = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+@pytest.fixture(scope="module")
+def library():
+    return Library.open()
+
+
+def rz(yaw):
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def canonical_normal(phi=PHI):
+    return np.array([0.0, -math.sin(phi), math.cos(phi)])
+
+
+class PointMass:
+    """An ideal vehicle: the commanded acceleration f/m b3 - g e3 is applied exactly."""
+
+    def __init__(self, p, v):
+        self.p, self.v = np.array(p, float), np.array(v, float)
+        self.q = LEVEL.copy()
+        self.a = np.zeros(3)
+
+    def apply(self, sp, mass, dt):
+        self.a = sp.thrust / mass * body_axis(sp.attitude) - np.array([0.0, 0.0, GRAVITY])
+        self.p = self.p + self.v * dt + 0.5 * self.a * dt * dt
+        self.v = self.v + self.a * dt
+        self.q = sp.attitude
+
+
+def fly(ctrl, yaw=0.0, speed=3.0, engage_at=0.5, t_end=6.0, detections_until=math.inf, mass=1.0):
+    """A closed loop with a car along the rotated +Y; returns the setpoints."""
+    R = rz(yaw)
+    vel = R @ np.array([0.0, speed, 0.0])
+    p0 = np.array([0.0, 0.0, 1.2])
+    normal = R @ canonical_normal()
+    quad = PointMass(p0 + R @ np.array([0.0, -3.0, 1.0]), vel)
+    quad.q, _ = attitude_from_thrust(np.array([0.0, 0.0, 1.0]), yaw)
+    out, t, dt = [], 0.0, 1.0 / 30.0
+    engaged = False
+    while t < t_end:
+        det = Detection(t, p0 + vel * t, normal) if t < detections_until else None
+        if not engaged and t >= engage_at:
+            ctrl.engage(t)
+            engaged = True
+        sp = ctrl.update(t, quad.p, quad.v, quad.q, det, acceleration=quad.a)
+        out.append(sp)
+        if sp.stage in (Stage.DONE, Stage.ABORT):
+            break
+        quad.apply(sp, mass, dt)
+        t += dt
+    return out
+
+
+def test_stages_follow_approach_attitude_done(library):
+    ctrl = PerchingController(1.0, library=library, planner_settings=PlannerSettings(time_budget=None))
+    sps = fly(ctrl)
+    stages = [sp.stage for sp in sps]
+    assert stages[0] == Stage.FOLLOW
+    i_app = stages.index(Stage.APPROACH)
+    i_att = stages.index(Stage.ATTITUDE)
+    assert 0 < i_app < i_att
+    assert stages[-1] == Stage.DONE and ("grace" in sps[-1].reason or "contact" in sps[-1].reason)
+    assert set(stages[:i_app]) == {Stage.FOLLOW}
+    # the attitude stage turns the thrust axis towards the surface normal (within the roll of the plan's end)
+    att = [sp for sp in sps if sp.stage == Stage.ATTITUDE]
+    tilt_end = math.degrees(math.acos(float(body_axis(att[-1].attitude) @ canonical_normal())))
+    assert tilt_end < 10.0
+    for sp in sps:
+        assert 0.0 <= sp.thrust <= library.spec.limits.thrust_to_weight * GRAVITY + 1e-9
+        assert abs(np.linalg.norm(sp.attitude) - 1.0) < 1e-12
+
+
+def test_follow_holds_the_offset_with_bounded_acceleration(library):
+    st = ControllerSettings(follow_max_accel=3.0)
+    ctrl = PerchingController(1.0, library=library, settings=st)
+    # start 40 m away from the follow point: no saturated dash
+    q = LEVEL
+    for k in range(10):
+        t = k / 30
+        sp = ctrl.update(t, [40.0, -30.0, 5.0], [0.0, 0.0, 0.0], q,
+                         Detection(t, [0.0, 3.0 * t, 1.2], canonical_normal()))
+        assert sp.stage == Stage.FOLLOW
+        # the feedback part (the command plus the disturbance estimate it cancels) is bounded
+        assert np.linalg.norm(sp.acceleration + ctrl.observer.estimate) <= 3.0 + 1e-6
+    # at the follow point and the car's speed, it commands (nearly) nothing
+    ctrl = PerchingController(1.0, library=library)
+    sps = fly(ctrl, engage_at=math.inf, t_end=4.0)
+    assert all(sp.stage == Stage.FOLLOW for sp in sps)
+    assert np.linalg.norm(sps[-1].acceleration) < 0.5
+
+
+def test_stale_detections_abort_with_a_level_climb(library):
+    ctrl = PerchingController(1.0, library=library, planner_settings=PlannerSettings(time_budget=None))
+    sps = fly(ctrl, engage_at=0.3, detections_until=0.9, t_end=3.0)
+    assert sps[-1].stage == Stage.ABORT
+    assert "stale" in sps[-1].reason
+    t_abort = sps[-1].time
+    assert 0.9 + ctrl.settings.stale_after - 0.1 < t_abort < 0.9 + ctrl.settings.stale_after + 0.2
+    np.testing.assert_allclose(body_axis(sps[-1].attitude), [0.0, 0.0, 1.0], atol=1e-12)
+    assert sps[-1].thrust > GRAVITY  # climbs
+    # ABORT is final
+    sp = ctrl.update(t_abort + 0.1, [0, 0, 3], [0, 0, 0], LEVEL, Detection(t_abort + 0.1, [0, 9, 1.2],
+                                                                          canonical_normal()))
+    assert sp.stage == Stage.ABORT
+
+
+def test_contact_and_sudden_deceleration_end_the_perch(library):
+    for how in ("contact", "decel"):
+        ctrl = PerchingController(1.0, library=library, planner_settings=PlannerSettings(time_budget=None))
+        sps = fly(ctrl, t_end=6.0)
+        att = [sp for sp in sps if sp.stage == Stage.ATTITUDE]
+        assert att
+        ctrl2 = PerchingController(1.0, library=library, planner_settings=PlannerSettings(time_budget=None))
+        # replay until the first attitude-stage setpoint, then signal contact
+        sps2 = fly(ctrl2, t_end=att[0].time + 1e-9)
+        t = sps2[-1].time + 1 / 30
+        assert ctrl2.stage == Stage.ATTITUDE
+        p = np.zeros(3) + [0.0, 3.0 * t, 1.4]
+        if how == "contact":
+            ctrl2.contact(t)
+            sp = ctrl2.update(t, p, [0.0, 3.0, 0.0], sps2[-1].attitude)
+            assert sp.stage == Stage.DONE and "reported" in sp.reason
+        else:
+            sp = ctrl2.update(t, p, [0.0, 3.0, 0.0], sps2[-1].attitude, acceleration=[0.0, 60.0, 0.0])
+            assert sp.stage == Stage.DONE and "sudden" in sp.reason
+
+
+def open_loop(ctrl, yaw, steps=40):
+    """Scripted (not closed-loop) vehicle states and detections of a rotated canonical scene."""
+    R = rz(yaw)
+    out = []
+    for k in range(steps):
+        t = k / 30
+        p_car = np.array([0.0, 3.0 * t, 1.2])
+        quad_p = p_car + [0.0, -3.0 + 0.04 * k, 1.0 - 0.01 * k]
+        if k == 5:
+            ctrl.engage(t)
+        q, _ = attitude_from_thrust(R @ [0.0, -0.1, 1.0], yaw)
+        det = Detection(t, R @ p_car, R @ canonical_normal())
+        out.append(ctrl.update(t, R @ quad_p, R @ [0.0, 3.2, -0.1], q, det, acceleration=R @ [0.0, 0.5, 0.1]))
+    return out
+
+
+@pytest.mark.parametrize("method", ["ow+tr", "te+at"])
+def test_yaw_invariance_of_the_controller(library, method):
+    """Rotating the whole problem about z rotates every setpoint: thrust equal, attitude rotated.
+
+    Open loop (scripted states), up to the first (cold) plan: the estimator, the observer, the
+    follow law and the planner's cold step are exactly yaw-invariant (the planner's invariance
+    is tested on its own in test_heading.py).  Later, warm steps are invariant only up to
+    rounding: the rotated problem differs from the canonical one by ~1e-15, which at times flips
+    one of FindTime's feasibility tests or ruckig's choice between profiles of the same duration
+    (about 1.5 % of the warm steps here), and the flights part; the simulation at several
+    headings checks the closed loop statistically instead.
+    """
+    ps = PlannerSettings(time_budget=None)
+    base = open_loop(PerchingController(1.0, library=library, method=method, planner_settings=ps), 0.0, steps=6)
+    assert [s.stage for s in base] == [Stage.FOLLOW] * 5 + [Stage.APPROACH]
+    assert base[-1].plan is not None and base[-1].plan.trajectory is not None
+    rng = np.random.default_rng(3)
+    for yaw in rng.uniform(-math.pi, math.pi, 50):
+        rot = open_loop(PerchingController(1.0, library=library, method=method, planner_settings=ps), yaw, steps=6)
+        R = rz(yaw)
+        for a, b in zip(base, rot, strict=True):
+            assert b.stage == a.stage
+            assert b.thrust == pytest.approx(a.thrust, abs=1e-6)
+            np.testing.assert_allclose(quaternion_to_matrix(b.attitude), R @ quaternion_to_matrix(a.attitude),
+                                       atol=1e-6)
+            np.testing.assert_allclose(b.body_rate, a.body_rate, atol=1e-6)  # body axes: invariant
+
+
+def test_closed_loop_at_any_heading_reaches_the_surface_attitude(library):
+    ps = PlannerSettings(time_budget=None)
+    for yaw in (0.0, 1.0, -2.5):
+        sps = fly(PerchingController(1.0, library=library, planner_settings=ps), yaw=yaw)
+        att = [sp for sp in sps if sp.stage == Stage.ATTITUDE]
+        assert att and sps[-1].stage == Stage.DONE
+        tilt = math.degrees(math.acos(float(body_axis(att[-1].attitude) @ (rz(yaw) @ canonical_normal()))))
+        assert tilt < 10.0
+
+
+def test_bad_construction_raises(library):
+    with pytest.raises(InvalidInputError):
+        PerchingController(-1.0, library=library)
+    with pytest.raises(InvalidInputError):
+        PerchingController(1.0, library=library, method="ow+xx")
+    with pytest.raises(InvalidInputError):
+        ControllerSettings(yaw_mode="spin")
+    with pytest.raises(InvalidInputError):
+        PerchingController(1.0, library=library, settings="fast")
+
+
+def test_invalid_state_holds_then_aborts(library):
+    ctrl = PerchingController(1.0, library=library)
+    n = canonical_normal()
+    sp0 = ctrl.update(0.0, [0, -3, 2.2], [0, 0, 0], LEVEL, Detection(0.0, [0, 0, 1.2], n))
+    sp1 = ctrl.update(1 / 30, [math.nan, 0, 0], [0, 0, 0], LEVEL, Detection(1 / 30, [0, 0, 1.2], n))
+    assert sp1.stage == sp0.stage and "invalid" in sp1.reason and sp1.thrust == sp0.thrust
+    t = 1 / 30
+    while t < 1.0:
+        t += 1 / 30
+        sp = ctrl.update(t, [0, 0, 0], [0, 0, 0], [0, 0, 0, 0], Detection(t, [0, 0, 1.2], n))
+    assert sp.stage == Stage.ABORT and "invalid" in sp.reason
+
+
+def test_update_never_raises_fuzz(library):
+    """>= 10^4 calls with random finite, non-finite and malformed inputs: no exception, no internal error."""
+    rng = np.random.default_rng(11)
+    ps = PlannerSettings(time_budget=0.002)
+    n_calls = 0
+
+    def junk(shape):
+        r = rng.uniform()
+        if r < 0.05:
+            return None
+        if r < 0.1:
+            return "x"
+        if r < 0.15:
+            return np.full(shape, math.nan)
+        if r < 0.2:
+            return np.full(shape, math.inf)
+        if r < 0.25:
+            return rng.normal(size=(shape + 1,))
+        return rng.normal(size=shape) * rng.choice([0.1, 1.0, 10.0, 1e8])
+
+    for _ in range(40):
+        ctrl = PerchingController(rng.uniform(0.2, 3.0), library=library, method=rng.choice(
+            ["ow+tr", "ow+at", "te+at", "te+tr"]), planner_settings=ps)
+        t = rng.uniform(-10, 10)
+        p = np.array([0.0, -3.0, 2.2]) + rng.normal(size=3)
+        for _ in range(250):
+            t += rng.choice([1 / 30, 0.0, -0.01, 0.5])
+            good = rng.uniform() < 0.7
+            pos = p + rng.normal(size=3) * 0.1 if good else junk(3)
+            vel = rng.normal(size=3) if good else junk(3)
+            att = LEVEL + rng.normal(size=4) * 0.05 if good else junk(4)
+            if rng.uniform() < 0.5:
+                det = None
+            elif rng.uniform() < 0.8:
+                phi = rng.uniform(0, math.pi / 2)
+                det = Detection(t - rng.uniform(0, 0.1), rng.normal(size=3) + [0, 0, 1.2], canonical_normal(phi))
+            else:
+                det = Detection(t, [math.nan, 0, 0], [0, 0, -1.0])
+            tt = t if rng.uniform() < 0.97 else rng.choice([math.nan, math.inf, "t"])
+            if rng.uniform() < 0.02:
+                ctrl.engage(t)
+            if rng.uniform() < 0.01:
+                ctrl.contact(t)
+            sp = ctrl.update(tt, pos, vel, att, det, acceleration=junk(3) if rng.uniform() < 0.3 else None)
+            n_calls += 1
+            assert not sp.reason.startswith("internal error"), sp.reason
+            assert isinstance(sp.stage, Stage)
+            if math.isfinite(sp.thrust):
+                assert 0.0 <= sp.thrust
+    assert n_calls >= 10_000
