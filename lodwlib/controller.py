@@ -159,8 +159,8 @@ class ControllerSettings(SettingsBase):
         s(self, "follow_behind", as_finite_float(self.follow_behind, "follow_behind", -100.0, 100.0))
         s(self, "follow_above", as_finite_float(self.follow_above, "follow_above", -10.0, 100.0))
         for name, hi in (("follow_max_speed", 100.0), ("follow_max_accel", 100.0), ("tracking_kp", 1e4),
-                         ("tracking_kd", 1e3), ("disturbance_time_constant", 10.0), ("regulation_bound", 1.0), ("contact_accel", 1e3),
-                         ("stale_after", 100.0), ("no_plan_timeout", 100.0)):
+                         ("tracking_kd", 1e3), ("disturbance_time_constant", 10.0), ("regulation_bound", 1.0),
+                         ("contact_accel", 1e3), ("stale_after", 100.0), ("no_plan_timeout", 100.0)):
             s(self, name, as_positive_float(getattr(self, name), name, hi))
         for name, hi in (("attitude_lead", 1.0), ("thrust_time_constant", 1.0), ("contact_grace", 10.0),
                          ("abort_climb_accel", 10.0)):
