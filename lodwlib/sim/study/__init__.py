@@ -1,0 +1,56 @@
+"""The reproduction study of the paper's Section V (Tables I-II, Figs. plannercomp and ocpcomp, maps).
+
+Not imported by ``lodwlib`` or ``lodwlib.sim``: ``import lodwlib.sim.study``.  Three steps, each a
+function over plain data (``scripts/reproduce_paper.py`` is a thin command line over them)::
+
+    from lodwlib.sim.study import StudyConfig, draw_figures, run_study, write_results
+
+    R = run_study(StudyConfig.preset("quick"))            # runs the trials; JSON-serialisable dict
+    R["figures"] = {k: os.path.relpath(p, out) for k, p in draw_figures(R, f"{out}/figures").items()}
+    write_results(R, out)                                 # results.json and results.md
+
+:mod:`~lodwlib.sim.study.runner` runs the trial sets through :func:`lodwlib.sim.run_trials`,
+:mod:`~lodwlib.sim.study.figures` draws (matplotlib, imported when drawing) and
+:mod:`~lodwlib.sim.study.report` writes the text.  Progress goes to the ``lodwlib.sim.study`` logger.
+"""
+
+from __future__ import annotations
+
+from .figures import draw_figures
+from .report import evaluate_goals, read_results, refresh_goals, render_markdown, tables_text, write_results
+from .runner import (
+    ABLATIONS,
+    HEADINGS,
+    MAP_METHODS,
+    PAIRS,
+    PLANT_VARIANTS,
+    PRESETS,
+    StudyConfig,
+    cochran_q,
+    heading_check,
+    run_diagnostics,
+    run_study,
+    wilson_consistent,
+)
+
+__all__ = [
+    "ABLATIONS",
+    "HEADINGS",
+    "MAP_METHODS",
+    "PAIRS",
+    "PLANT_VARIANTS",
+    "PRESETS",
+    "StudyConfig",
+    "cochran_q",
+    "draw_figures",
+    "evaluate_goals",
+    "heading_check",
+    "read_results",
+    "refresh_goals",
+    "render_markdown",
+    "run_diagnostics",
+    "run_study",
+    "tables_text",
+    "wilson_consistent",
+    "write_results",
+]
