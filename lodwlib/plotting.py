@@ -1,4 +1,9 @@
-"""Plots (matplotlib, extra ``lodwlib[plot]``); nothing else in lodwlib draws."""
+"""Plots (matplotlib, extra ``lodwlib[plot]``); nothing else in lodwlib draws.
+
+Conventions: every axis is labelled with its unit, one physical quantity per axis (velocity and
+thrust never share one), legends outside the data (beside or below the axes), and a simulated
+trial is zoomed to the manoeuvre with the plant named in the title.
+"""
 
 from __future__ import annotations
 
@@ -16,12 +21,20 @@ from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
 
-__all__ = ["plot_library", "plot_plan", "plot_trial"]
+__all__ = ["TRIAL_CLOSEUP_HALF_WIDTH", "TRIAL_VIEW_MARGIN", "plot_library", "plot_plan", "plot_trial", "trial_view"]
 
 #: Samples per chain segment when drawing the piecewise ruckig trajectory.
 _SAMPLES_PER_SEGMENT = 40
 #: Half length of the drawn surface line (m).
 _SURFACE_HALF_LENGTH = 0.4
+#: Margin (m) around the flown path and the surface in :func:`plot_trial`'s path panel.
+TRIAL_VIEW_MARGIN = 0.5
+#: Half width (m) of :func:`plot_trial`'s close-up of the final approach (to scale), around the last surface point.
+TRIAL_CLOSEUP_HALF_WIDTH = 1.0
+#: Surface lines drawn over the manoeuvre in :func:`plot_trial`.
+_SURFACE_SNAPSHOTS = 12
+#: Legend placement beside an axes (upper left corner just right of it).
+_BESIDE = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0, "fontsize": 7}
 
 
 def _pyplot() -> Any:
@@ -36,10 +49,10 @@ def _pyplot() -> Any:
 
 
 def _save(plt: Any, fig: Any, out: str | os.PathLike[str]) -> None:
-    """Lay out, write (format from the suffix) and close a figure; a bad path is a LodwError."""
-    fig.tight_layout()
+    """Write (format from the suffix, legends outside the axes included) and close a figure; a bad path is a
+    LodwError.  Figures are created with ``layout="constrained"``."""
     try:
-        fig.savefig(os.fspath(out), dpi=110)
+        fig.savefig(os.fspath(out), dpi=110, bbox_inches="tight")
     except (OSError, ValueError) as exc:  # missing folder, unknown image format
         raise LodwError(f"cannot write the plot to {os.fspath(out)!r}: {exc}") from exc
     finally:
@@ -85,7 +98,7 @@ def plot_library(
     rest = (0,) * (len(library.spec.shape) - 2)
     T = library.segment_time
     lim = library.spec.limits
-    fig, axes = plt.subplots(1, len(i_phi), figsize=(4.2 * len(i_phi), 4.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(i_phi), figsize=(4.2 * len(i_phi), 5.2), squeeze=False, layout="constrained")
     colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.85, len(i_h)))
     for ax, ip in zip(axes[0], i_phi, strict=True):
         phi = float(grid["inclination"][ip])
@@ -116,10 +129,10 @@ def plot_library(
         ax.axhline(lim.ground_height, color="0.3", lw=1)
         ax.axhspan(lim.ground_height - 1.0, lim.min_height, color="0.85", zorder=0)
         ax.set_title(f"inclination {math.degrees(phi):.0f} deg")
-        ax.set_xlabel("y in the frame moving with the surface (m)")
+        ax.set_xlabel("y, frame moving with the surface (m)")
         ax.set_ylim(lim.ground_height - 0.2, None)
         ax.set_aspect("equal", adjustable="box")
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18), borderaxespad=0.0)
     axes[0][0].set_ylabel("z (m)")
     fig.suptitle(f"LODW chains relative to the moving surface (T = {T:g} s, N = {library.spec.scan.n_waypoints}; "
                  "dots: waypoints)")
@@ -127,8 +140,8 @@ def plot_library(
 
 
 def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: Any = None) -> None:
-    """Draw one planning result: the path in the Y-Z plane with its waypoints and the surface,
-    and its velocity and thrust over time.
+    """Draw one planning result: the path in the Y-Z plane with its waypoints and the surface (left),
+    its velocity and its thrust-to-weight ratio over time (right, two axes).
 
     Parameters
     ----------
@@ -147,7 +160,10 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     traj = result.trajectory
     t = np.linspace(traj.start_time, traj.end_time, max(50, int(traj.duration * 200)))
     p, v, a, _ = traj.sample(t)
-    fig, (ax, axt) = plt.subplots(1, 2, figsize=(11, 4.4))
+    fig = plt.figure(figsize=(12, 4.8), layout="constrained")
+    left, right = fig.subfigures(1, 2, width_ratios=(1.15, 1.0))
+    ax = left.subplots()
+    axv, axt = right.subplots(2, 1, sharex=True)
     ax.plot(p[:, 1], p[:, 2], lw=1.6, label=f"{result.status}: T_f = {result.T_f:.3f} s, k = {result.k}")
     bounds = traj.segment_times
     ends = np.array([traj.state_at(b)[0:3] for b in bounds])
@@ -164,25 +180,82 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     ax.set_xlabel("y (m)")
     ax.set_ylabel("z (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), borderaxespad=0.0, ncols=2)
     ax.set_title("path in the Y-Z plane")
-    axt.plot(t, v[:, 1], label="v_y (m/s)")
-    axt.plot(t, v[:, 2], label="v_z (m/s)")
+    axv.plot(t, v[:, 1], label="v_y")
+    axv.plot(t, v[:, 2], label="v_z")
+    axv.set_ylabel("velocity (m/s)")
+    axv.set_title("velocity and thrust (grey: segment boundaries)")
     c = a + np.array([0.0, 0.0, GRAVITY])
-    axt.plot(t, np.linalg.norm(c, axis=1) / GRAVITY, label="thrust / weight")
+    axt.plot(t, np.linalg.norm(c, axis=1) / GRAVITY, color="C2", label="planned")
     if limits is not None:
-        axt.axhline(limits.thrust_to_weight, color="C2", ls="--", lw=1, label="thrust / weight limit")
-    for b in bounds[1:-1]:
-        axt.axvline(b, color="0.7", lw=0.8)
+        axt.axhline(limits.thrust_to_weight, color="C3", ls="--", lw=1, label="limit")
+    axt.set_ylabel("thrust / weight (-)")
     axt.set_xlabel("t (s)")
-    axt.legend(fontsize=7, loc="best")
-    axt.set_title("velocity and thrust (grey: segment boundaries)")
+    for axis in (axv, axt):
+        for b in bounds[1:-1]:
+            axis.axvline(b, color="0.7", lw=0.8)
+        axis.legend(**_BESIDE)
     _save(plt, fig, out)
 
 
-def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike[str]) -> None:
+def trial_view(log: Any, inclination: float, margin: float = TRIAL_VIEW_MARGIN) -> tuple[tuple[float, float],
+                                                                                         tuple[float, float]]:
+    """The y and z limits (m) of :func:`plot_trial`'s path panel: the flown path and the surface during the
+    manoeuvre (every sample after the following mode; all samples when the manoeuvre never started) with
+    ``margin`` on every side.
+
+    Parameters
+    ----------
+    log : TrialLog
+    inclination : rad
+    margin : m
+
+    Returns
+    -------
+    ((y_min, y_max), (z_min, z_max)) : m
+    """
+    q = np.asarray(log.quad, dtype=float)
+    s = np.asarray(log.surface, dtype=float)
+    sel = np.asarray(log.status) != "following"
+    if not sel.any():
+        sel = np.ones(len(q), dtype=bool)
+    _, y_s = surface_frame(inclination)
+    ends = s[sel][:, None, :] + np.array([-1.0, 1.0])[None, :, None] * _SURFACE_HALF_LENGTH * y_s
+    pts = np.vstack([q[sel, 0:3], ends.reshape(-1, 3)])
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    return (float(lo[1]), float(hi[1])), (float(lo[2]), float(hi[2]))
+
+
+def _draw_path(ax: Any, log: Any, result: Any, inclination: float, first: int | None, legend: bool) -> None:
+    """The surface over the manoeuvre, the planned trajectories with their LODWs and the flown path."""
+    t = np.asarray(log.t)
+    q = np.asarray(log.quad)
+    s = np.asarray(log.surface)
+    _, y_s = surface_frame(inclination)
+    idx = np.unique(np.linspace(first or 0, len(t) - 1, _SURFACE_SNAPSHOTS).round().astype(int))
+    for k, i in enumerate(idx[:-1]):
+        line = s[i] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
+        ax.plot(line[:, 1], line[:, 2], color="0.6", lw=2, alpha=0.5,
+                label="surface (manoeuvre)" if k == 0 and legend else None)
+    line = s[-1] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
+    ax.plot(line[:, 1], line[:, 2], color="0.1", lw=3, label="surface (last)" if legend else None)
+    for k, (_, traj, wps) in enumerate(log.plans[:: max(1, len(log.plans) // 8)]):
+        tt = np.linspace(traj.start_time, traj.end_time, 80)
+        p = traj.sample(tt)[0]
+        ax.plot(p[:, 1], p[:, 2], color="C1", lw=0.8, alpha=0.6, label="planned" if k == 0 and legend else None)
+        ax.plot(wps[1:, 1], wps[1:, 2], "x", color="C3", ms=4, label="LODWs" if k == 0 and legend else None)
+    ax.plot(q[:, 1], q[:, 2], color="C0", lw=1.6, label=f"flown: {result.reason}" if legend else None)
+    if first is not None:
+        ax.plot(q[first, 1], q[first, 2], "o", color="C0", ms=5, label="manoeuvre starts" if legend else None)
+
+
+def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike[str],
+               plant: str | None = None) -> None:
     """Draw one simulated trial: the path in the Y-Z plane with the surface over time, the planned
-    trajectories and their LODWs (left), and the relative distance, roll and thrust over time (right).
+    trajectories and their LODWs (left: the manoeuvre, limits by :func:`trial_view`, and a close-up of the
+    final approach to scale), and the distance to the contact point, the roll and the thrust over time
+    (right, one axis each).
 
     Parameters
     ----------
@@ -191,36 +264,50 @@ def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike
     result : TrialResult
     inclination : rad
     out : path
+    plant : str, optional
+        The plant's name (``"sagittal"``, ``"rotorpy"``), shown in the title.
     """
     plt = _pyplot()
     t = np.asarray(log.t)
     q = np.asarray(log.quad)
     s = np.asarray(log.surface)
-    fig, (ax, axt) = plt.subplots(1, 2, figsize=(12, 4.6))
-    _, y_s = surface_frame(inclination)
-    for i in range(0, len(t), max(1, len(t) // 12)):
-        line = s[i] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
-        ax.plot(line[:, 1], line[:, 2], color="0.6", lw=2, alpha=0.5)
-    line = s[-1] + np.array([-1.0, 1.0])[:, None] * _SURFACE_HALF_LENGTH * y_s
-    ax.plot(line[:, 1], line[:, 2], color="0.1", lw=3, label="surface (last)")
-    for k, (_, traj, wps) in enumerate(log.plans[:: max(1, len(log.plans) // 8)]):
-        tt = np.linspace(traj.start_time, traj.end_time, 80)
-        p = traj.sample(tt)[0]
-        ax.plot(p[:, 1], p[:, 2], color="C1", lw=0.8, alpha=0.6, label="planned" if k == 0 else None)
-        ax.plot(wps[1:, 1], wps[1:, 2], "x", color="C3", ms=4, label="LODWs" if k == 0 else None)
-    ax.plot(q[:, 1], q[:, 2], color="C0", lw=1.6, label=f"flown: {result.reason}")
+    stages = np.asarray(log.status)
+    moving = np.flatnonzero(stages != "following")
+    first = int(moving[0]) if moving.size else None
+    fig = plt.figure(figsize=(13, 7.5), layout="constrained")
+    left, right = fig.subfigures(1, 2, width_ratios=(1.25, 1.0))
+    ax, axc = left.subplots(2, 1, height_ratios=(1.0, 1.3))
+    axd, axr, axf = right.subplots(3, 1, sharex=True)
+    _draw_path(ax, log, result, inclination, first, legend=True)
+    (y0, y1), (z0, z1) = trial_view(log, inclination)
+    ax.set_xlim(y0, y1)
+    ax.set_ylim(z0, z1)
     ax.set_xlabel("y (m)")
     ax.set_ylabel("z (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=7, loc="best")
-    ax.set_title(f"{result.method}, trial {result.seed}")
-    axt.plot(t, np.linalg.norm(q[:, 0:3] - s, axis=1), label="distance to contact point (m)")
-    axt.plot(t, np.degrees(np.asarray(log.roll)) / 10.0, label="roll / 10 (deg)")
-    axt.plot(t, np.asarray(log.thrust) / GRAVITY, label="thrust / g (kg)")
-    stages = np.asarray(log.status)
-    att = np.nonzero(stages == "attitude_stage")[0]
-    if att.size:
-        axt.axvspan(t[att[0]], t[-1], color="C2", alpha=0.15, label="attitude stage")
-    axt.set_xlabel("t (s)")
-    axt.legend(fontsize=7, loc="best")
+    ax.set_title("path in the Y-Z plane, the manoeuvre (axes not to scale)", fontsize=10)
+    ax.legend(**_BESIDE)
+    _draw_path(axc, log, result, inclination, first, legend=False)
+    c = TRIAL_CLOSEUP_HALF_WIDTH
+    axc.set_xlim(s[-1, 1] - c, s[-1, 1] + c)
+    axc.set_ylim(s[-1, 2] - c, s[-1, 2] + c)
+    axc.set_aspect("equal", adjustable="box")
+    axc.set_xlabel("y (m)")
+    axc.set_ylabel("z (m)")
+    axc.set_title(f"final approach, to scale (+-{c:g} m around the last surface point)", fontsize=10)
+    fig.suptitle(f"{result.method.upper()} on the {plant or '(unnamed)'} plant, trial {result.seed}: {result.reason}")
+    axd.plot(t, np.linalg.norm(q[:, 0:3] - s, axis=1), color="C0", label="to the contact point")
+    axd.set_ylabel("distance (m)")
+    axr.plot(t, np.degrees(np.asarray(log.roll)), color="C1", label="roll")
+    axr.axhline(math.degrees(inclination), color="0.4", ls="--", lw=1, label="surface inclination")
+    axr.set_ylabel("roll (deg)")
+    axf.plot(t, np.asarray(log.thrust), color="C2", label="collective thrust")
+    axf.set_ylabel("thrust (N)")
+    axf.set_xlabel("t (s)")
+    att = np.flatnonzero(stages == "attitude_stage")
+    for axis in (axd, axr, axf):
+        if first is not None:
+            axis.axvline(t[first], color="0.5", ls=":", lw=1, label="manoeuvre starts" if axis is axd else None)
+        if att.size:
+            axis.axvspan(t[att[0]], t[-1], color="C2", alpha=0.15, label="attitude stage" if axis is axd else None)
+        axis.legend(**_BESIDE)
     _save(plt, fig, out)
