@@ -369,8 +369,11 @@ def te_tr_ablation_text(R: Mapping[str, Any]) -> str:
     row = next((r for r in R.get("ablations", {}).get("sagittal", [])
                 if r["method"] == "te+tr" and r["changes"] == {"regulator_disturbance": False}), None)
     tt = R["sagittal"].get("te+tr")
-    if row is None or tt is None:
+    if tt is None:
         return ""
+    if row is None:
+        return (" (This results.json predates the study's ablation of TE+TR without the disturbance estimate; "
+                "`python scripts/reproduce_paper.py` runs it.)" if R.get("ablations") else "")
     s, t = row["summary"], row["vs_te+tr"]
     return (f" It is not the disturbance estimate: TE+TR without it (ablations above) {s['successes']}/{s['trials']}, "
             f"with it {tt['successes']}/{tt['trials']} (McNemar p = {t['p_value']:.2g}).")
