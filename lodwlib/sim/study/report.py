@@ -33,12 +33,14 @@ PAPER_LABEL = {"ow+tr": "OW+TR", "ow+at": "OW", "te+at": "TE", "te+tr": "TE+TR",
 
 
 def fmt(x: Any, nd: int = 2) -> str:
+    """``x`` with ``nd`` decimals, ``-`` for None or a non-finite value."""
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
     return f"{x:.{nd}f}"
 
 
 def low_incl_text(mp: dict[str, Any]) -> str:
+    """The sentence on the inclinations below the map (empty when none were run)."""
     low = mp.get("low_inclination") or {}
     if not low:
         return ""
@@ -55,6 +57,7 @@ def low_incl_text(mp: dict[str, Any]) -> str:
 
 
 def evaluate_goals(summ: dict[str, Any], tests: list[dict[str, Any]], plant: str) -> list[dict[str, Any]]:
+    """The goals of issue 5 with the measured numbers and PASS / MISS / REPORTED, from summaries and McNemar tests."""
     rate = {m: s["success_rate"] for m, s in summ.items()}
     goals = []
     t = next((x for x in tests if x["a"] == "ow+tr" and x["b"] == "te+at"), None)
@@ -155,6 +158,7 @@ def table_rows(summ: dict[str, Any], paper: dict[str, Any], rows: Sequence[tuple
 
 
 def mcnemar_rows(tests: list[dict[str, Any]]) -> list[str]:
+    """Markdown table of the paired McNemar tests."""
     out = ["| pair (a vs b) | rate a | rate b | a - b (points) | a only | b only | exact McNemar p |",
            "|---|---|---|---|---|---|---|"]
     for t in tests:
@@ -164,6 +168,7 @@ def mcnemar_rows(tests: list[dict[str, Any]]) -> list[str]:
 
 
 def impact_rows(summ: dict[str, Any]) -> list[str]:
+    """Markdown table of the impact statistics per method."""
     out = ["| method | touched | p_ry mean +- std (m) | v_r_tau mean +- std (m/s) | v_rn mean +- std (m/s) | "
            "phi error mean +- std (rad) | box violations among touched | never solved a plan |",
            "|---|---|---|---|---|---|---|---|"]
@@ -423,7 +428,7 @@ def map_reasons(mp: dict[str, Any]) -> str:
     return "Failures over the whole map: " + " ".join(parts)
 
 
-def render_caveats(R: dict[str, Any]) -> str:
+def render_caveats(R: Mapping[str, Any]) -> str:
     """What limits the numbers, what the simulation does not model; measured numbers from ``R``."""
     sag = R["sagittal"]
     D = R.get("diagnostics", {})
