@@ -380,8 +380,9 @@ def te_tr_ablation_text(R: Mapping[str, Any]) -> str:
         return (" (This results.json predates the study's ablation of TE+TR without the disturbance estimate; "
                 "`python scripts/reproduce_paper.py` runs it.)" if R.get("ablations") else "")
     s, t = row["summary"], row["vs_te+tr"]
-    return (f" It is not the disturbance estimate: TE+TR without it (ablations above) {s['successes']}/{s['trials']}, "
-            f"with it {tt['successes']}/{tt['trials']} (McNemar p = {t['p_value']:.2g}).")
+    return (f" Without the disturbance estimate in TR's model (ablations above) TE+TR perches in "
+            f"{s['successes']}/{s['trials']} trials, with it in {tt['successes']}/{tt['trials']} "
+            f"(McNemar p = {t['p_value']:.2g}).")
 
 
 def heading_section(H: Mapping[str, Any]) -> list[str]:
