@@ -689,8 +689,10 @@ def run_diagnostics(cfg: StudyConfig, R: dict[str, Any]) -> None:
         try:
             rr = {m: run_plant_variant(kind, m, sc, n, cfg.seed, cfg.jobs) for m in methods}
         except InvalidInputError as exc:
-            D[kind] = {"skipped": f"run_trials does not take a plant factory yet ({exc})"}
-            logger.info("  skipped: %s", D[kind]["skipped"])
+            old = R.get("diagnostics", {}).get(kind, {})  # a stored result (--diagnostics-only) is kept
+            D[kind] = old if "summaries" in old else {
+                "skipped": f"run_trials does not take a plant factory yet ({exc})"}
+            logger.info("  skipped (%s): %s", "stored result kept" if "summaries" in old else "no result", exc)
             continue
         D[kind] = {"summaries": {m: summarize(r) for m, r in rr.items()}, "baseline": {}, "mcnemar_vs_plant": {}}
         for m in methods:
