@@ -604,7 +604,7 @@ def sim(method: str, trials: int, seed: int, jobs: int, plant: str, inclination_
         log = S.TrialLog()
         lib = Library.open(library)
         res0 = S.run_trial(m, sc, seed, 0, lib, plant=plant, log=log)
-        plot_trial(log, res0, sc.inclination, plot_out)
+        plot_trial(log, res0, sc.inclination, plot_out, plant=plant)
     if as_json:
         click.echo(json.dumps(summary))
         return

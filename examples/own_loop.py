@@ -31,6 +31,7 @@ from lodwlib import Detection, PerchingController
 G = 9.81
 SIM_RATE = 500.0  # Hz, RotorPy integration
 CONTROL_RATE = 30.0  # Hz
+IMU = True
 CONTACT_OFFSET = 0.1  # m, contact point below the centroid along the thrust axis
 # the paper's success box: contact along the window (m), tangential and normal relative speed (m/s), attitude (rad)
 BOX = {"p_ry": (-0.15, 0.15), "v_r_tau": (-1.0, 2.2), "v_rn": (-2.0, -0.5), "phi_error": (-0.31, 0.31)}
@@ -75,7 +76,8 @@ def trial(rng: np.random.Generator, controller: PerchingController) -> tuple[boo
             if not engaged and t >= 2.0:
                 controller.engage(t)
                 engaged = True
-            sp = controller.update(t, state["x"], state["v"], state["q"], det, body_rate=state["w"])
+            accel = vehicle.statedot(state, control, dt)["vdot"] if IMU else None  # what an IMU-based estimate gives
+            sp = controller.update(t, state["x"], state["v"], state["q"], det, body_rate=state["w"], acceleration=accel)
             if sp.stage == "abort":
                 return False, sp.reason
             control = {"cmd_thrust": sp.thrust, "cmd_q": sp.attitude}

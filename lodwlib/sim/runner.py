@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from .._parallel import parallel_map
 from ..errors import InvalidInputError
@@ -27,7 +27,7 @@ def cached_library(path: str | None) -> Library:
 
 
 def _one(method: str, scenario: Scenario, seed: int, index: int, library_path: str | None,
-         plant: str) -> TrialResult:
+         plant: str | Callable) -> TrialResult:
     return run_trial(method, scenario, seed, index, cached_library(library_path), plant=plant)
 
 
@@ -38,7 +38,7 @@ def run_trials(
     seed: int = 0,
     jobs: int = 1,
     library: str | os.PathLike[str] | None = None,
-    plant: str = "sagittal",
+    plant: str | Callable = "sagittal",
     progress: bool = False,
 ) -> list[TrialResult]:
     """Run ``trials`` paired trials of ``method`` (sorted by trial index).
@@ -54,7 +54,9 @@ def run_trials(
         Worker processes (loky).
     library : path, optional
         Library file (default: the shipped one).
-    plant : {"sagittal", "rotorpy"}
+    plant : {"sagittal", "rotorpy"} or callable
+        A plant name, or a picklable factory ``(scenario, rng) -> Plant`` (see
+        :func:`~lodwlib.sim.trial.run_trial`).
     progress : bool
         A tqdm progress bar on stderr.
     """
@@ -62,7 +64,7 @@ def run_trials(
     sc = scenario if scenario is not None else Scenario()
     if not isinstance(sc, Scenario):
         raise InvalidInputError(f"scenario must be a Scenario, got {type(sc).__name__}")
-    if plant not in PLANTS:
+    if not callable(plant) and plant not in PLANTS:
         raise InvalidInputError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise InvalidInputError(f"trials must be an integer >= 1, got {trials!r}")

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..constants import GRAVITY
 from ..controller import ControllerSettings, PerchingController, Stage
+from ..dynamics import CANONICAL_HEADING, heading_rotation, rotate_states
 from ..errors import InvalidInputError
 from ..estimator import SurfaceEstimator
 from ..library import Library
@@ -93,7 +94,12 @@ class TrialResult:
 
 @dataclass
 class TrialLog:
-    """Samples of one trial for plots (control rate): filled by :func:`run_trial` when asked."""
+    """Samples of one trial for plots (control rate): filled by :func:`run_trial` when asked.
+
+    Vectors are in the car's heading frame (the world turned by ``heading - 90 deg`` about z, so
+    that the car drives along +Y: the world itself at the canonical heading), so that a plot of
+    the Y-Z plane shows the manoeuvre at any heading.
+    """
 
     t: list = field(default_factory=list)
     quad: list = field(default_factory=list)  # (9,) states
@@ -207,6 +213,8 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     statuses: dict[str, int] = {}
     st0 = quad.state()
     prev_d = float((st0.position - contact_offset * st0.body_axis - car.position) @ z_s)
+    to_local = heading_rotation(sc.heading).T
+    local = to_local if sc.heading != CANONICAL_HEADING else None
     while True:
         st = quad.state()
         meas = sensors(st, t)
@@ -225,15 +233,18 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
                 solved.append(res.T_f)
                 min_tf, min_dis = res.T_f, float(np.linalg.norm(st.position - car.position))
                 if log is not None:
-                    log.plans.append((t, res.trajectory, res.waypoints))
+                    traj, wps = res.trajectory, res.waypoints
+                    if local is not None and traj is not None:
+                        traj, wps = traj.rotated(-sc.heading + CANONICAL_HEADING), rotate_states(wps, local)
+                    log.plans.append((t, traj, wps))
         if sp.stage == Stage.ABORT:
             return _result(label, index, False, sp.reason, None, min_tf, min_dis, solved, statuses)
         if log is not None:
             log.t.append(t)
-            log.quad.append(st.state9)
+            log.quad.append(st.state9 if local is None else rotate_states(st.state9, local))
             log.roll.append(st.plane_angle(u))
             log.thrust.append(st.thrust)
-            log.surface.append(car.position.copy())
+            log.surface.append(car.position.copy() if local is None else local @ car.position)
             log.status.append(str(sp.stage) if started else "following")
         car.redraw()
         for _ in range(sc.substeps):

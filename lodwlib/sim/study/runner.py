@@ -563,21 +563,21 @@ def terminal_window(phi_s: float, v_n: float, lo: float, hi: float) -> dict[str,
 # diagnostic plants (need run_trials to accept a plant factory)
 # --------------------------------------------------------------------------------------------------
 
-def sagittal_no_drag(rng: np.random.Generator) -> Any:
+def sagittal_no_drag(scenario: Scenario, rng: np.random.Generator) -> Any:
     """Plant factory: the sagittal plant without drag (``SagittalParams(drag=0)``)."""
-    return SagittalPlant(SagittalParams(drag=0.0))
+    return SagittalPlant(SagittalParams(drag=0.0), heading=scenario.heading)
 
 
-def rotorpy_no_aero(rng: np.random.Generator) -> Any:
+def rotorpy_no_aero(scenario: Scenario, rng: np.random.Generator) -> Any:
     """Plant factory: RotorPy's Hummingbird without aerodynamics (no drag, no translational lift)."""
     from ..rotorpy_plant import RotorPyPlant
 
-    return RotorPyPlant(aero=False)
+    return RotorPyPlant(aero=False, seed=rng.spawn(1)[0])
 
 
 #: Diagnostic plants: kind -> (plant factory, the plant it varies, methods).  Diagnostics explain
 #: shortfalls; they are not results.
-PLANT_VARIANTS: dict[str, tuple[Callable[[np.random.Generator], Any], str, tuple[str, ...]]] = {
+PLANT_VARIANTS: dict[str, tuple[Callable[[Scenario, np.random.Generator], Any], str, tuple[str, ...]]] = {
     "sagittal_no_drag": (sagittal_no_drag, "sagittal", ("ow+tr", "ow+at", "te+at", "oracle")),
     "rotorpy_no_aero": (rotorpy_no_aero, "rotorpy", ("ow+tr", "ow+at", "te+at")),
 }
@@ -587,13 +587,12 @@ def run_plant_variant(kind: str, method: str, scenario: Scenario, trials: int, s
                       jobs: int = 1) -> list[TrialResult]:
     """``trials`` paired trials on the diagnostic plant ``kind`` of :data:`PLANT_VARIANTS`.
 
-    Needs :func:`~lodwlib.sim.run_trials` to accept a plant factory ``plant=factory(rng) -> Plant``;
-    until it does this raises :class:`~lodwlib.InvalidInputError` (naming ``plant``).
+    The plant is a factory ``(scenario, rng) -> Plant`` passed to :func:`~lodwlib.sim.run_trials`.
     """
     if kind not in PLANT_VARIANTS:
         raise InvalidInputError(f"kind must be one of {sorted(PLANT_VARIANTS)}, got {kind!r}")
     factory = PLANT_VARIANTS[kind][0]
-    return run_trials(method, scenario, trials=trials, seed=seed, jobs=jobs, plant=factory)  # type: ignore[arg-type]
+    return run_trials(method, scenario, trials=trials, seed=seed, jobs=jobs, plant=factory)
 
 
 # --------------------------------------------------------------------------------------------------
