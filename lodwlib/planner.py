@@ -80,6 +80,10 @@ __all__ = ["PlanResult", "PlanStatus", "Planner", "PlannerSettings", "SurfacePre
 MIN_FIRST_SEGMENT: float = 1e-3
 #: Library lookups are cached per (inclination, height rounded to this many metres[, speed]).
 CACHE_HEIGHT_QUANTUM: float = 0.01
+#: Inclination quantum (rad) of the lookup cache key.  The library is queried at the quantised
+#: inclination and Property 2 carries the chain to the exact target (an acceleration shift of at
+#: most ``g sin(quantum / 2)``, 0.09 m/s^2), so a detector's normal jitter reuses the cached chain.
+CACHE_INCLINATION_QUANTUM: float = math.radians(1.0)
 #: Speed-axis quantum (m/s) of the lookup cache key (libraries with a surface-speed axis).
 CACHE_SPEED_QUANTUM: float = 0.01
 #: Library lookups kept in the cache.
@@ -393,6 +397,10 @@ class _Chain:
     link_ok: np.ndarray  # (N,) bool: link i (states[i+1] -> states[i]) reachable in T and post-checked
     vel_lo_upto: np.ndarray  # (N, 3): row i the velocity minima over links 0..i
     vel_hi_upto: np.ndarray  # (N, 3): the maxima
+    acc_lo_upto: np.ndarray  # (N, 3): row i the acceleration minima over links 0..i (exact)
+    acc_hi_upto: np.ndarray  # (N, 3): the maxima
+    vel_samples: np.ndarray  # (N, M, 3): velocity samples of each link (uniform and at its phase ends)
+    s_samples: np.ndarray  # (N, M): their time before the target
     z_lo: tuple  # (N,) lowest z of each link
     cover: np.ndarray
 
@@ -494,6 +502,8 @@ class Planner:
         spec = library.spec
         self._speed_direction = spec.speed_direction if spec.surface_speed is not None else None
         self._cache: OrderedDict[tuple, _Chain | LodwError] = OrderedDict()
+        #: library lookups made (cache misses) since construction
+        self.cache_misses = 0
         self._last: _Solved | None = None
         self._calls = 0
 
@@ -576,19 +586,28 @@ class Planner:
 
     # ------------------------------------------------------------------ the chain cache
     def _chain(self, p_s: np.ndarray, v_s: np.ndarray, phi: float) -> _Chain:
-        """The library chain for this surface (cached; raises the lookup's LodwError)."""
+        """The library chain for this surface (cached; raises the lookup's LodwError).
+
+        The key is quantised (height, inclination[, speed]) and the library is queried at
+        the quantised values, so a jittering detection reuses the chain; Property 2 carries
+        it to each candidate's exact target (with an acceleration part where the inclination
+        differs), see :meth:`_links_ok`.
+        """
         zq = round(float(p_s[2]) / CACHE_HEIGHT_QUANTUM)
+        iq = round(phi / CACHE_INCLINATION_QUANTUM)
         direction = self._speed_direction
         sq = round(float(direction @ v_s) / CACHE_SPEED_QUANTUM) if direction is not None else None
-        key = (phi, zq, sq)
+        key = (iq, zq, sq)
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
             if isinstance(hit, LodwError):
                 raise hit
             return hit
+        self.cache_misses += 1
+        phi_q = min(max(iq * CACHE_INCLINATION_QUANTUM, 0.0), math.pi / 2)
         try:
-            seq = self.library.lookup((0.0, 0.0, zq * CACHE_HEIGHT_QUANTUM), v_s, phi)
+            seq = self.library.lookup((0.0, 0.0, zq * CACHE_HEIGHT_QUANTUM), v_s, phi_q)
         except LodwError as exc:
             self._store(key, exc)
             raise
@@ -602,13 +621,20 @@ class Planner:
             self._cache.popitem(last=False)
 
     def _link_checks(self, states: np.ndarray, cover: np.ndarray) -> _Chain:
-        """Plan every link once; shifts keep its jerk and acceleration, so its post-check holds for all."""
+        """Plan every link once; shifts keep its jerk, so its post-check holds for all shifts with ``d_a = 0``.
+
+        Per link it keeps the velocity and acceleration extrema (accelerations exactly: they
+        are piecewise linear, extreme at the phase ends) and the velocity samples with their
+        time before the target, for shifts with ``d_a != 0``.
+        """
         n = states.shape[0] - 1
         T = self.segment_time
         ok = np.zeros(n, dtype=bool)
         vlo, vhi = np.full((n, 3), -np.inf), np.full((n, 3), np.inf)
+        alo, ahi = np.full((n, 3), -np.inf), np.full((n, 3), np.inf)
         zlo = np.full(n, -np.inf)
         frac = np.linspace(0.0, T, _LINK_VELOCITY_SAMPLES)
+        samples: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for i in range(n):
             traj = self._plan(states[i + 1], states[i], T)
             if traj is None or traj.duration > T + DURATION_TOL:
@@ -618,25 +644,78 @@ class Planner:
             _, v, _, _ = piece.sample(frac)
             vlo[i], vhi[i] = v.min(axis=0), v.max(axis=0)
             zlo[i] = traj.position_extrema[2].min
+            knots = piece.knots
+            _, _, a, _ = piece.sample(knots)
+            alo[i], ahi[i] = a.min(axis=0), a.max(axis=0)
+            times = np.concatenate([frac, knots])
+            samples[i] = (piece.sample(times)[1], (i + 1) * T - times)  # with the time before the target
+        # padded to one array (repeating a link's last sample); unreachable links are rejected by link_ok first
+        m = max((s.size for _, s in samples.values()), default=1)
+        vs, ss = np.zeros((n, m, 3)), np.zeros((n, m))
+        for i, (v, s) in samples.items():
+            vs[i] = np.vstack([v, np.repeat(v[-1:], m - s.size, axis=0)])
+            ss[i] = np.append(s, np.full(m - s.size, s[-1]))
         return _Chain(states=states, link_ok=ok, vel_lo_upto=np.minimum.accumulate(vlo),
-                      vel_hi_upto=np.maximum.accumulate(vhi), z_lo=tuple(zlo.tolist()), cover=cover)
+                      vel_hi_upto=np.maximum.accumulate(vhi), acc_lo_upto=np.minimum.accumulate(alo),
+                      acc_hi_upto=np.maximum.accumulate(ahi), vel_samples=vs, s_samples=ss,
+                      z_lo=tuple(zlo.tolist()), cover=cover)
 
     def _links_ok(self, chain: _Chain, d: np.ndarray, k: int) -> bool:
-        """Links ``1..k`` of the chain shifted by ``d`` (with ``d_a = 0``): limits and ground still hold.
+        """Links ``1..k`` of the chain shifted by ``d``: limits and ground still hold.
 
-        The shift adds the constant velocity ``d_v`` to every link and ``d_p - s d_v`` to its
-        position (``s`` the time before the target, linear over a link: extreme at its ends).
+        The shift ``exp(-A s) d`` (``s`` the time before the target) adds
+        ``d_p - s d_v + s^2/2 d_a`` to the position, ``d_v - s d_a`` to the velocity and
+        ``d_a`` to the acceleration.  With ``d_a = 0`` the velocity moves by a constant
+        (checked on the stored extrema) and the position by a term linear over a link
+        (extreme at its ends).  Otherwise: the acceleration box exactly on the stored
+        acceleration extrema, the velocity on the stored samples with their ``s``, and the
+        ground on the link's lowest point plus the smallest shift over the link (the
+        quadratic's ends or vertex: conservative).
         """
         if k == 0:
             return True
         if not chain.link_ok[:k].all():
             return False
-        dv = d[3:6]
-        if np.any(chain.vel_hi_upto[k - 1] + dv > self._vmax) or np.any(chain.vel_lo_upto[k - 1] + dv < -self._vmax):
-            return False
+        dv, da = d[3:6], d[6:9]
         dz, dvz, T = float(d[2]), float(dv[2]), self.segment_time
         floor = self.limits.min_height
+        if not (da[0] == 0.0 and da[1] == 0.0 and da[2] == 0.0):
+            if np.any(chain.acc_hi_upto[k - 1] + da > self._amax) or np.any(chain.acc_lo_upto[k - 1] + da < self._amin):
+                return False
+            v = chain.vel_samples[:k] + dv - chain.s_samples[:k, :, None] * da
+            if np.any(np.abs(v) > self._vmax):
+                return False
+            daz = float(da[2])
+            for i, z in enumerate(chain.z_lo[:k]):
+                s0, s1 = i * T, (i + 1) * T
+                lows = [-s0 * dvz + 0.5 * s0 * s0 * daz, -s1 * dvz + 0.5 * s1 * s1 * daz]
+                if daz > 0.0 and s0 < dvz / daz < s1:
+                    lows.append(-0.5 * dvz * dvz / daz)
+                if z + dz + min(lows) < floor:
+                    return False
+            return True
+        if np.any(chain.vel_hi_upto[k - 1] + dv > self._vmax) or np.any(chain.vel_lo_upto[k - 1] + dv < -self._vmax):
+            return False
         return all(z + dz - max(i * T * dvz, (i + 1) * T * dvz) >= floor for i, z in enumerate(chain.z_lo[:k]))
+
+    def _links_replanned_ok(self, d: np.ndarray, waypoints: np.ndarray, k: int) -> bool:
+        """With ``d_a != 0``: links ``1..k`` between the shifted waypoints, asked of ruckig directly.
+
+        A link of the library chain that rides an acceleration or velocity bound fails
+        :meth:`_links_ok` for any outward ``d_a`` (its shifted copy crosses the bound), yet
+        another trajectory of the same duration may stay inside: ruckig, the exact oracle the
+        chain was built with, decides (and PiecewisePlan plans the same calls again).
+        """
+        if d[6] == 0.0 and d[7] == 0.0 and d[8] == 0.0:
+            return False
+        T = self.segment_time
+        for i in range(k):
+            traj = self._plan(waypoints[i + 1], waypoints[i], T)
+            if traj is None or traj.duration > T + DURATION_TOL:
+                return False
+            if traj.position_extrema[2].min < self.limits.min_height:
+                return False
+        return True
 
     # ------------------------------------------------------------------ FindTime
     def _target(self, surface: SurfacePrediction, t: float, phi: float) -> np.ndarray:
@@ -670,7 +749,7 @@ class Planner:
             ks = [k, k - 1] if k > 0 else [0]
         why = "first segment unreachable"
         for k in ks:
-            if chain is not None and not self._links_ok(chain, d, k):
+            if chain is not None and not self._links_ok(chain, d, k) and not self._links_replanned_ok(d, waypoints, k):
                 why = "a waypoint link violates the limits after the shift"
                 continue
             duration = T_f - k * T

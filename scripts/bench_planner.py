@@ -14,6 +14,11 @@ steps; the first, cold step of each episode separately), ruckig calls per step, 
 status, p50/p99 of ``ThrustRegulator.command`` in the attitude stages of those episodes, and
 p50/p99 of ``solve_switching_times`` on random problems, beside one 3-DoF ruckig calculation timed in
 the same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
+
+The jitter case: the same OW approaches with the surface given by its normal, once exact and once
+tilted every step by 0.5 deg of Gaussian noise (the detector's), at a random heading; it prints the
+warm-step p50/p99 of both, their ratio (goal p99 ratio <= 1.5) and the library lookups (cache misses)
+per episode.
 """
 
 from __future__ import annotations
@@ -28,17 +33,43 @@ from _bench import ruckig_reference_us
 from bench_thrust import problem
 
 from lodwlib import GRAVITY, Library, ThrustRegulator, solve_switching_times
+from lodwlib.dynamics import rotate_states, surface_normal, yaw_matrix
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
 
 RATE = 30.0
 INCLINATION = math.radians(70.0)
+#: Standard deviation of the detector's normal noise (rad) in the jitter case.
+NORMAL_JITTER = math.radians(0.5)
 
 
-def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulator,
-            max_time: float = 6.0) -> tuple[list, list, list, list, list]:
+class CountingLibrary(Library):
+    """The library, counting its lookups (the planner's cache misses)."""
+
+    def __init__(self, data) -> None:
+        super().__init__(data)
+        self.lookups = 0
+
+    def lookup(self, *args, **kwargs):
+        self.lookups += 1
+        return super().lookup(*args, **kwargs)
+
+
+def tilted(n: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """``n`` tilted by an angle ~ N(0, sigma) about a random axis perpendicular to it."""
+    axis = np.cross(n, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    ang = rng.normal(0.0, sigma)
+    m = n * math.cos(ang) + np.cross(axis, n) * math.sin(ang)
+    return m / np.linalg.norm(m)
+
+
+def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulator | None,
+            max_time: float = 6.0, jitter: float | None = None) -> tuple[list, list, list, list, list]:
     """One approach; returns (warm step times, cold step time, ruckig calls, statuses, regulator times).
 
-    In the attitude stage the regulator is called every cycle until the rendezvous.
+    In the attitude stage the regulator is called every cycle until the rendezvous (``None``: not).
+    ``jitter`` (rad): give the surface by its normal, at a random heading, tilted by this much noise
+    every step (``0``: the exact normal); ``None``: by its inclination, canonical heading.
     """
     planner.reset()
     p_car = np.array([0.0, 0.0, 1.2])
@@ -46,13 +77,20 @@ def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulat
     x = np.zeros(9)
     x[0:3] = p_car + [0.0, -rng.uniform(2.5, 4.0), rng.uniform(0.3, 1.2)]
     x[3:6] = v_car
+    rot = yaw_matrix(rng.uniform(-math.pi, math.pi)) if jitter is not None else np.eye(3)
+    if jitter is not None:
+        p_car, v_car, x = rot @ p_car, rot @ v_car, rotate_states(x, rot)
+    normal = rot @ surface_normal(INCLINATION)
     warm, cold, calls, statuses, reg = [], [], [], [], []
     t = 0.0
     noise = [0.03] * 3 + [0.05] * 3 + [0.3] * 3
     while t < max_time:
-        v_meas = v_car + [0.0, rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1)]
-        p_meas = p_car + v_car * t + [0.0, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)]
-        surf = SurfacePrediction(t, p_meas, v_meas, INCLINATION)
+        v_meas = v_car + rot @ [0.0, rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.1)]
+        p_meas = p_car + v_car * t + rot @ [0.0, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1)]
+        if jitter is None:
+            surf = SurfacePrediction(t, p_meas, v_meas, INCLINATION)
+        else:
+            surf = SurfacePrediction(t, p_meas, v_meas, normal=tilted(normal, rng, jitter) if jitter else normal)
         t0 = time.perf_counter()
         res = planner.step(t, x, surf)
         dt = time.perf_counter() - t0
@@ -62,7 +100,7 @@ def episode(planner: Planner, rng: np.random.Generator, regulator: ThrustRegulat
         if res.trajectory is None:
             break
         if res.status == "attitude_stage":
-            while t < res.end_time:
+            while regulator is not None and t < res.end_time:
                 a = res.trajectory.sample(t)[2]
                 roll = math.atan2(-a[1], a[2] + GRAVITY) + rng.normal(0.0, 0.02)
                 t0 = time.perf_counter()
@@ -84,10 +122,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10000, help="warm steps per method (at least)")
     ap.add_argument("--thrust", type=int, default=2000)
+    ap.add_argument("--jitter-steps", type=int, default=5000, help="warm steps per jitter case (at least)")
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     if a.quick:
-        a.steps, a.thrust = 1000, 200
+        a.steps, a.thrust, a.jitter_steps = 1000, 200, 1000
     lib = Library.open()
     rng = np.random.default_rng(7)
     # time_budget=None: the timing is of the full FindTime, not cut short by the wall-clock budget
@@ -118,6 +157,23 @@ def main() -> None:
         print("    status share: " + ", ".join(f"{k} {v / len(statuses):.1%}" for k, v in share.most_common()))
     print(f"ThrustRegulator.command in the attitude stages above ({len(reg_times)} cycles): p50 "
           f"{pct(reg_times, 50):.2f} ms, p99 {pct(reg_times, 99):.2f} ms")
+    # the jitter case: the same approach, the surface given by its normal, exact and noisy
+    jit = {}
+    for label, sigma in (("exact normal", 0.0), ("0.5 deg jitter", NORMAL_JITTER)):
+        counting = CountingLibrary(lib.data)
+        planner = Planner(counting, settings=settings)
+        jrng = np.random.default_rng(11)  # the same approaches for both
+        warm, episodes = [], 0
+        while len(warm) < a.jitter_steps:
+            warm += episode(planner, jrng, None, jitter=sigma)[0]
+            episodes += 1
+        jit[label] = warm
+        print(f"OW, {label}, random heading: {len(warm)} warm steps in {episodes} episodes: p50 "
+              f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {counting.lookups} "
+              f"({counting.lookups / episodes:.1f} per episode)")
+    a50 = pct(jit["0.5 deg jitter"], 50) / pct(jit["exact normal"], 50)
+    a99 = pct(jit["0.5 deg jitter"], 99) / pct(jit["exact normal"], 99)
+    print(f"    jitter / exact: p50 ratio {a50:.2f}, p99 ratio {a99:.2f} (goal p99 ratio <= 1.5)")
     times = []
     for _ in range(a.thrust):
         p = problem(rng)

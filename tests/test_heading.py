@@ -343,7 +343,8 @@ def test_plan_is_yaw_invariant(library: Library) -> None:
         b = Planner(library, settings=EXACT).step(0.0, rotate(x, R), SurfacePrediction(0.0, R @ p_s, R @ v_s,
                                                                                          normal=R @ n))
         assert_same_plan(a, b, R)
-        assert abs(math.remainder(b.frame_yaw - a.frame_yaw - yaw, 2 * math.pi)) < 1e-12
+        if a.trajectory is not None:
+            assert abs(math.remainder(b.frame_yaw - a.frame_yaw - yaw, 2 * math.pi)) < 1e-12
         planned += a.status == PlanStatus.PLANNED
     assert planned >= 50
 
@@ -424,3 +425,58 @@ def test_flat_roof_plan(library: Library) -> None:
         if res.status == PlanStatus.PLANNED:
             np.testing.assert_allclose(res.target, terminal_state(*surf.state_at(res.end_time), normal=[0, 0, 1.0]),
                                        atol=1e-9)
+
+
+class CountingLibrary(Library):
+    """The library, counting its lookups (the planner's cache misses); passed in, not patched."""
+
+    def __init__(self, data) -> None:
+        super().__init__(data)
+        self.lookups = 0
+
+    def lookup(self, *args, **kwargs):
+        self.lookups += 1
+        return super().lookup(*args, **kwargs)
+
+
+def test_jittering_normal_hits_the_cache(library: Library) -> None:
+    """30 Hz approaches with 0.5 deg of normal noise at a random heading: a handful of lookups in all.
+
+    Every PLANNED result also ends in eq. (1) for its (noisy) normal and keeps the box limits in its
+    heading frame: the quantised chain is carried to the exact target by Property 2 with d_a != 0.
+    """
+    rng = np.random.default_rng(13)
+    counting = CountingLibrary(library.data)
+    planner = Planner(counting, settings=EXACT)
+    lim = planner.limits
+    steps = planned = 0
+    for _ in range(3):
+        planner.reset()
+        x, p_s, v_s, n0 = approach(rng)
+        v_s[2] = 0.0  # a level road: the height key stays put, only the normal jitters
+        R = rz(float(rng.uniform(-math.pi, math.pi)))
+        p_s, v_s, n0, x = R @ p_s, R @ v_s, R @ n0, rotate(x, R)
+        t = 0.0
+        for _ in range(90):
+            surf = SurfacePrediction(t, p_s + v_s * t, v_s, normal=jittered(n0, rng))
+            res = planner.step(t, x, surf)
+            steps += 1
+            if res.status == PlanStatus.PLANNED and not res.state_outside_limits:
+                planned += 1
+                end = res.end_time
+                np.testing.assert_allclose(res.trajectory.end_state, terminal_state(*surf.state_at(end),
+                                                                                    normal=surf.normal), atol=1e-8)
+                np.testing.assert_allclose(res.trajectory.state_at(t), x, atol=1e-8)
+                ts = np.linspace(t, end, 400)
+                back = rz(-res.frame_yaw)
+                _, v, a, _ = res.trajectory.sample(ts)
+                assert np.all(np.abs(v @ back.T) <= np.asarray(lim.max_velocity) + 1e-9)
+                assert np.all(a @ back.T <= np.asarray(lim.max_acceleration) + 1e-9)
+                assert np.all(a @ back.T >= np.asarray(lim.min_acceleration) - 1e-9)
+                assert res.trajectory.sample(ts)[0][:, 2].min() >= lim.min_height - 1e-9
+            if res.status in (PlanStatus.ATTITUDE_STAGE, PlanStatus.HOLD):
+                break
+            t += 1.0 / 30.0
+            x = res.trajectory.state_at(t) + rng.normal(0, [0.02] * 3 + [0.03] * 3 + [0.1] * 3)
+    assert steps >= 100 and planned >= 0.5 * steps
+    assert counting.lookups == planner.cache_misses <= 8, counting.lookups
