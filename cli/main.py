@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import warnings
 from typing import Any
 
 import click
@@ -19,6 +20,8 @@ import lodwlib
 from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
 from lodwlib._atomic import atomic_path
 from lodwlib._parallel import BACKENDS
+from lodwlib._validation import as_normal
+from lodwlib.dynamics import surface_normal
 from lodwlib.libspec import PRESETS
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
 
@@ -59,6 +62,37 @@ def _inclination(value: float) -> float:
     if not math.isfinite(value) or not 0.0 <= value <= 90.0:
         raise click.BadParameter(f"must be in [0, 90], got {value:g}", param_hint="--inclination-deg")
     return math.radians(value)
+
+
+def _surface_options(f: Any) -> Any:
+    """``--inclination-deg`` [``--heading-deg``] or ``--normal``: the surface orientation of ``query`` and ``plan``."""
+    f = click.option("--normal", type=float, nargs=3, default=None, metavar="NX NY NZ",
+                     help="Unit outward surface normal (any heading; n_z >= 0). Instead of --inclination-deg.")(f)
+    f = click.option("--heading-deg", type=float, default=None,
+                     help="Car's direction of travel, degrees from +x (with --inclination-deg; default 90 = +Y).")(f)
+    f = click.option("--inclination-deg", type=float, default=None,
+                     help="Surface inclination (degrees, 0-90); or give --normal.")(f)
+    return f
+
+
+def _surface_orientation(inclination_deg: float | None, heading_deg: float | None,
+                         normal: tuple[float, float, float] | None) -> tuple[float | None, np.ndarray | None]:
+    """``(inclination rad, None)`` for the canonical heading, else ``(None, unit normal)``; exactly one way."""
+    if normal is not None:
+        if inclination_deg is not None or heading_deg is not None:
+            raise click.UsageError("give either --normal or --inclination-deg (with --heading-deg), not both")
+        try:
+            return None, as_normal(normal, "--normal")
+        except LodwError as exc:
+            raise click.BadParameter(str(exc).removeprefix("--normal "), param_hint="--normal") from exc
+    if inclination_deg is None:
+        raise click.UsageError("give the surface's orientation: --inclination-deg [--heading-deg] or --normal")
+    phi = _inclination(inclination_deg)
+    if heading_deg is None or heading_deg == 90.0:
+        return phi, None
+    if not math.isfinite(heading_deg):
+        raise click.BadParameter(f"must be finite, got {heading_deg:g}", param_hint="--heading-deg")
+    return None, surface_normal(phi, math.radians(heading_deg))
 
 
 def _chain_json(seq: lodwlib.LodwSequence) -> dict[str, Any]:
@@ -174,23 +208,29 @@ def info(file: str | None, as_json: bool) -> None:
 @cli.command()
 @click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
               help="Library file (default: the shipped library).")
-@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@_surface_options
 @click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
               help="Detected contact point (m).")
 @click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
               help="Detected surface velocity (m/s).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def query(library: str | None, inclination_deg: float, surface_position: tuple[float, float, float],
+def query(library: str | None, inclination_deg: float | None, heading_deg: float | None,
+          normal: tuple[float, float, float] | None, surface_position: tuple[float, float, float],
           surface_velocity: tuple[float, float, float], as_json: bool) -> None:
-    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2)."""
-    phi = _inclination(inclination_deg)
+    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2; world frame)."""
+    phi, n = _surface_orientation(inclination_deg, heading_deg, normal)
     lib = Library.open(library)
-    seq = lib.query(surface_position, surface_velocity, phi)
+    with warnings.catch_warnings():  # the result's "extrapolated" line says it; no Python warning on stderr
+        warnings.simplefilter("ignore", lodwlib.errors.LodwWarning)
+        seq = lib.query(surface_position, surface_velocity, phi, normal=n)
     if as_json:
-        click.echo(json.dumps({**_chain_json(seq), "library": lib.path}))
+        click.echo(json.dumps({**_chain_json(seq), "library": lib.path,
+                               "normal": None if n is None else n.tolist()}))
         return
     where = " ".join(f"{x:g}" for x in surface_position)
-    _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, inclination {inclination_deg:g} deg")
+    how = (f"inclination {inclination_deg:g} deg" if n is None else
+           f"normal ({' '.join(f'{c:.4g}' for c in n)}), inclination {math.degrees(seq.inclination):.4g} deg")
+    _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, {how}")
     cells = "; ".join(f"{list(ix)} w={w:.3f}" for ix, w in seq.cells)
     note = ", EXTRAPOLATED (clamped to the grid)" if seq.extrapolated else ""
     click.echo(f"lookup: {seq.lookup}{note}; cells {cells}")
@@ -234,7 +274,7 @@ def _finite(values: tuple[float, ...], hint: str) -> tuple[float, ...]:
               help="ow: through the library's LODWs; te: two-end baseline, straight to the target.")
 @click.option("--quad-state", type=float, nargs=9, required=True, metavar="PX PY PZ VX VY VZ AX AY AZ",
               help="Current quadrotor state (m, m/s, m/s^2).")
-@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@_surface_options
 @click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
               help="Detected contact point at t = 0 (m).")
 @click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
@@ -244,17 +284,18 @@ def _finite(values: tuple[float, ...], hint: str) -> tuple[float, ...]:
               help=f"Write samples t, p, v, a, j at {CSV_RATE:g} Hz.")
 @click.option("--plot", "plot_out", type=click.Path(dir_okay=False), default=None,
               help="Draw the trajectory, waypoints and surface in the Y-Z plane (PNG, PDF, SVG).")
-def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclination_deg: float,
+def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclination_deg: float | None,
+         heading_deg: float | None, normal: tuple[float, float, float] | None,
          surface_position: tuple[float, float, float], surface_velocity: tuple[float, float, float], as_json: bool,
          csv_out: str | None, plot_out: str | None) -> int:
     """One planning step (Algorithm 2) at t = 0: rendezvous time, waypoints and segments.
 
     Exits 1 (with the reason on stderr) when the planner finds no plan (status hold).
     """
-    phi = _inclination(inclination_deg)
+    phi, n = _surface_orientation(inclination_deg, heading_deg, normal)
     x = np.array(_finite(quad_state, "--quad-state"))
     surf = SurfacePrediction(0.0, _finite(surface_position, "--surface-position"),
-                             _finite(surface_velocity, "--surface-velocity"), phi)
+                             _finite(surface_velocity, "--surface-velocity"), phi, normal=n)
     lib = Library.open(library)
     planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
     res = planner.step(0.0, x, surf)
@@ -270,6 +311,7 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
             "status": str(res.status), "reason": res.reason, "method": method, "library": lib.path,
             "T_f": res.T_f if traj is not None else None, "end_time": res.end_time if traj is not None else None,
             "k": res.k, "ruckig_calls": res.ruckig_calls, "state_outside_limits": res.state_outside_limits,
+            "frame_yaw": res.frame_yaw,
             "target": res.target.tolist() if res.target is not None else None,
             "waypoints": res.waypoints.tolist(), "segments": segments,
         }))

@@ -157,20 +157,21 @@ def main() -> None:
         print("    status share: " + ", ".join(f"{k} {v / len(statuses):.1%}" for k, v in share.most_common()))
     print(f"ThrustRegulator.command in the attitude stages above ({len(reg_times)} cycles): p50 "
           f"{pct(reg_times, 50):.2f} ms, p99 {pct(reg_times, 99):.2f} ms")
-    # the jitter case: the same approach, the surface given by its normal, exact and noisy
-    jit = {}
-    for label, sigma in (("exact normal", 0.0), ("0.5 deg jitter", NORMAL_JITTER)):
-        counting = CountingLibrary(lib.data)
-        planner = Planner(counting, settings=settings)
-        jrng = np.random.default_rng(11)  # the same approaches for both
-        warm, episodes = [], 0
-        while len(warm) < a.jitter_steps:
-            warm += episode(planner, jrng, None, jitter=sigma)[0]
-            episodes += 1
-        jit[label] = warm
+    # the jitter case: the same approaches (one seed per episode), the surface given by its normal, exact
+    # and noisy; the two planners alternate episode by episode so that the machine's load hits both alike
+    cases = {"exact normal": 0.0, "0.5 deg jitter": NORMAL_JITTER}
+    libs = {label: CountingLibrary(lib.data) for label in cases}
+    planners = {label: Planner(libs[label], settings=settings) for label in cases}
+    jit: dict[str, list] = {label: [] for label in cases}
+    episodes = 0
+    while min(len(w) for w in jit.values()) < a.jitter_steps:
+        for label, sigma in cases.items():
+            jit[label] += episode(planners[label], np.random.default_rng(1000 + episodes), None, jitter=sigma)[0]
+        episodes += 1
+    for label, warm in jit.items():
         print(f"OW, {label}, random heading: {len(warm)} warm steps in {episodes} episodes: p50 "
-              f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {counting.lookups} "
-              f"({counting.lookups / episodes:.1f} per episode)")
+              f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {libs[label].lookups} "
+              f"({libs[label].lookups / episodes:.1f} per episode)")
     a50 = pct(jit["0.5 deg jitter"], 50) / pct(jit["exact normal"], 50)
     a99 = pct(jit["0.5 deg jitter"], 99) / pct(jit["exact normal"], 99)
     print(f"    jitter / exact: p50 ratio {a50:.2f}, p99 ratio {a99:.2f} (goal p99 ratio <= 1.5)")

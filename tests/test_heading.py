@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import warnings
 
@@ -480,3 +481,36 @@ def test_jittering_normal_hits_the_cache(library: Library) -> None:
             x = res.trajectory.state_at(t) + rng.normal(0, [0.02] * 3 + [0.03] * 3 + [0.1] * 3)
     assert steps >= 100 and planned >= 0.5 * steps
     assert counting.lookups == planner.cache_misses <= 8, counting.lookups
+
+
+def test_cli_heading_options(library: Library) -> None:
+    from click.testing import CliRunner
+    from lodw_cli.main import cli
+
+    runner = CliRunner()
+    psi = math.radians(30.0)
+    n = surface_normal(math.radians(70.0), psi)
+    v = [3.0 * math.cos(psi), 3.0 * math.sin(psi), 0.0]
+    common = ["--surface-position", "0.5", "-1", "1.2", "--surface-velocity", *map(str, v), "--json"]
+    by_normal = runner.invoke(cli, ["query", "--normal", *map(repr, n.tolist()), *common])
+    by_heading = runner.invoke(cli, ["query", "--inclination-deg", "70", "--heading-deg", "30", *common])
+    assert by_normal.exit_code == 0 and by_heading.exit_code == 0, by_normal.output
+    want = library.lookup([0.5, -1, 1.2], v, normal=n).states
+    for r in (by_normal, by_heading):
+        np.testing.assert_allclose(json.loads(r.output)["states"], want, atol=1e-12)
+    # the default heading is the canonical call
+    canon = runner.invoke(cli, ["query", "--inclination-deg", "70", "--heading-deg", "90", *common[:4],
+                                "--surface-velocity", "0", "3", "0", "--json"])
+    assert json.loads(canon.output)["states"] == library.query([0.5, -1, 1.2], [0, 3, 0],
+                                                               math.radians(70)).states.tolist()
+    res = runner.invoke(cli, ["plan", "--quad-state", "0", "-3", "2.1", "0", "3", "0", "0", "0", "0",
+                              "--inclination-deg", "70", "--heading-deg", "30", "--surface-position", "0", "0", "1.2",
+                              "--surface-velocity", *map(str, v), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["frame_yaw"] == pytest.approx(math.radians(30.0 - 90.0))
+    bads = (["--normal", "0", "0", "1", "--inclination-deg", "3"], ["--normal", "0", "0", "1", "--heading-deg", "3"],
+            [], ["--normal", "0", "0", "-1"], ["--normal", "0", "0", "2"],
+            ["--inclination-deg", "70", "--heading-deg", "nan"])
+    for bad in bads:
+        r = runner.invoke(cli, ["query", *bad, *common])
+        assert r.exit_code == 2 and r.output.count("\n") == 1 and "lodw: error:" in r.output, (bad, r.output)
