@@ -9,6 +9,7 @@ import pytest
 from scipy.optimize import minimize
 
 from lodwlib import GRAVITY, InvalidInputError, Library, _ruckig, reachable, terminal_state, transition_matrix
+from lodwlib.dynamics import surface_normal
 from lodwlib.planner import (
     Planner,
     PlannerSettings,
@@ -340,6 +341,29 @@ def test_bad_inputs_give_hold_or_kept(library: Library) -> None:
         np.testing.assert_allclose(res.trajectory.state_at(0.0), fast, atol=STATE_TOL)
 
 
+class BrokenLibrary(Library):
+    """A library whose lookup has a bug (an internal error, not bad input)."""
+
+    def lookup(self, *args, **kwargs):
+        raise RuntimeError("bug in lookup")
+
+
+def test_internal_errors_are_logged_or_raised_when_strict(library: Library, caplog) -> None:
+    x, surf = following_start(np.random.default_rng(12))
+    broken = BrokenLibrary(library.data)
+    with caplog.at_level("WARNING", logger="lodwlib.planner"):
+        res = Planner(broken, settings=EXACT).step(0.0, x, surf)
+    assert res.status == PlanStatus.HOLD and res.reason.startswith("internal error: RuntimeError: bug in lookup")
+    assert any("bug in lookup" in r.getMessage() and r.levelname == "WARNING" for r in caplog.records)
+    with pytest.raises(RuntimeError, match="bug in lookup"):
+        Planner(broken, settings=EXACT, strict=True).step(0.0, x, surf)
+    # bad input is answered, not raised, even when strict
+    res = Planner(library, settings=EXACT, strict=True).step(0.0, x[:4], surf)
+    assert res.status == PlanStatus.HOLD and "invalid input" in res.reason
+    with pytest.raises(InvalidInputError, match="strict"):
+        Planner(library, strict="yes")
+
+
 def test_constructor_errors(library: Library) -> None:
     with pytest.raises(InvalidInputError, match="method"):
         Planner(library, method="fast")
@@ -370,6 +394,11 @@ def test_fuzz_never_raises(library: Library, full: bool) -> None:
         ps = np.array([rng.normal(0, 0.5), x[1] + rng.uniform(-1, 8), rng.uniform(-0.5, 3)])
         vs = np.array([rng.normal(0, 0.2), rng.uniform(-1, 4), rng.normal(0, 0.3)])
         surf = SurfacePrediction(t + rng.uniform(-0.5, 0.1), ps, vs, float(rng.uniform(-0.2, 1.8)))
+        if rng.random() < 0.3:  # any heading, perhaps turning
+            psi = float(rng.uniform(-math.pi, math.pi))
+            rot = np.array([[math.cos(psi), -math.sin(psi), 0.0], [math.sin(psi), math.cos(psi), 0.0], [0, 0, 1.0]])
+            n = rot @ surface_normal(float(rng.uniform(0.0, math.pi / 2)))
+            surf = SurfacePrediction(surf.time, rot @ ps, rot @ vs, normal=n, yaw_rate=float(rng.normal(0, 0.3)))
         if rng.random() < 0.03:
             surf = SurfacePrediction(t, ps, [math.nan, 0, 0], PHI)
         res = planner.step(t, x, surf)
