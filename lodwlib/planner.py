@@ -87,7 +87,7 @@ CACHE_INCLINATION_QUANTUM: float = math.radians(1.0)
 #: Speed-axis quantum (m/s) of the lookup cache key (libraries with a surface-speed axis).
 CACHE_SPEED_QUANTUM: float = 0.01
 #: Library lookups kept in the cache.
-CACHE_SIZE: int = 256
+CACHE_SIZE: int = 64
 #: The planner's logger: internal errors caught by :meth:`Planner.step` are logged here as warnings.
 logger = logging.getLogger(__name__)
 #: Samples per waypoint link used to bound its velocity after a shift (exact at the phase ends).
