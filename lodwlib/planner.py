@@ -212,6 +212,9 @@ class SurfacePrediction:
         Always set (from ``normal``: ``acos(n_z)``).
     heading : rad
         ``psi`` at ``time`` (:func:`lodwlib.dynamics.surface_heading`; ``pi/2`` for ``inclination``).
+    canonical : bool
+        Built from ``inclination`` with no yaw rate: eq. (1) is evaluated in its canonical
+        form (the arithmetic of the paper's frame, bitwise as before headings existed).
 
     Values are stored as given (as float arrays); :meth:`Planner.step` checks
     them and answers ``HOLD`` for NaN/inf rather than raising in the loop.  A finite
