@@ -25,6 +25,7 @@ import numpy as np
 import lodwlib
 from lodwlib import Library, LibrarySpec, LodwError, ScanSpec, Uncertainty, VehicleLimits
 from lodwlib.build import BACKENDS
+from lodwlib.dynamics import surface_normal
 from lodwlib.library import MAX_QUERY_POSITION, MAX_QUERY_SPEED
 from lodwlib.libspec import PRESETS
 from lodwlib.planner import Planner, PlannerSettings, SurfacePrediction
@@ -120,6 +121,38 @@ def _inclination(value: float) -> float:
     if not math.isfinite(value) or not 0.0 <= value <= 90.0:
         raise click.BadParameter(f"must be in [0, 90], got {value:g}", param_hint="'--inclination-deg'")
     return math.radians(value)
+
+
+def _surface_options(f: Any) -> Any:
+    """``--inclination-deg`` [``--heading-deg``] or ``--normal``: the surface orientation of ``query`` and ``plan``."""
+    f = click.option("--normal", type=float, nargs=3, default=None, metavar="NX NY NZ",
+                     help="Unit outward surface normal (any heading; n_z >= 0). Instead of --inclination-deg.")(f)
+    f = click.option("--heading-deg", type=float, default=None,
+                     help="Car's direction of travel, degrees from +x (with --inclination-deg; default 90 = +Y).")(f)
+    f = click.option("--inclination-deg", type=float, default=None,
+                     help="Surface inclination (degrees, 0-90); or give --normal.")(f)
+    return f
+
+
+def _surface_orientation(inclination_deg: float | None, heading_deg: float | None,
+                         normal: tuple[float, float, float] | None) -> tuple[float | None, np.ndarray | None]:
+    """``(inclination rad, None)`` for the canonical heading, else ``(None, unit normal)``; exactly one way."""
+    if normal is not None:
+        if inclination_deg is not None or heading_deg is not None:
+            raise click.UsageError("give either --normal or --inclination-deg (with --heading-deg), not both")
+        try:
+            lodwlib.inclination_of(normal)  # checks it: unit, n_z >= 0
+            return None, np.array(normal, dtype=float)
+        except LodwError as exc:
+            raise click.BadParameter(str(exc).removeprefix("--normal "), param_hint="--normal") from exc
+    if inclination_deg is None:
+        raise click.UsageError("give the surface's orientation: --inclination-deg [--heading-deg] or --normal")
+    phi = _inclination(inclination_deg)
+    if heading_deg is None or heading_deg == 90.0:
+        return phi, None
+    if not math.isfinite(heading_deg):
+        raise click.BadParameter(f"must be finite, got {heading_deg:g}", param_hint="--heading-deg")
+    return None, surface_normal(phi, math.radians(heading_deg))
 
 
 def _chain_json(seq: lodwlib.LodwSequence) -> dict[str, Any]:
@@ -250,6 +283,14 @@ def _warn(own: dict[str, str], recorded: Sequence[warnings.WarningMessage]) -> l
     return lines
 
 
+def _track_velocity(velocity: np.ndarray, normal: np.ndarray | None) -> np.ndarray:
+    """The surface velocity in the heading frame of ``normal`` (the library's speed axis reads it there)."""
+    if normal is None:
+        return velocity
+    heading = lodwlib.surface_heading(normal, velocity)
+    return lodwlib.dynamics.heading_rotation(heading).T @ velocity
+
+
 def _clamped(lib: Library, height: float, inclination: float, velocity: np.ndarray) -> str:
     """A warning for a surface outside the library grid (the lookup clamps it), or ``""``."""
     coords = {"height": (height, "m", 1.0), "inclination": (inclination, "deg", 180.0 / math.pi)}
@@ -359,29 +400,30 @@ def info(file: str | None, as_json: bool) -> None:
 @cli.command()
 @click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
               help="Library file (default: the shipped library).")
-@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@_surface_options
 @click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
               help="Detected contact point (m).")
 @click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
               help="Detected surface velocity (m/s).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def query(library: str | None, inclination_deg: float, surface_position: tuple[float, float, float],
+def query(library: str | None, inclination_deg: float | None, heading_deg: float | None,
+          normal: tuple[float, float, float] | None, surface_position: tuple[float, float, float],
           surface_velocity: tuple[float, float, float], as_json: bool) -> None:
-    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2).
+    """Look up the LODW chain for a detected surface (interpolated, moved by Property 2; world frame).
 
     Warns (stderr) when the surface is outside the library grid (the lookup is clamped to it)
     or when states of the chain are below the ground.
     """
-    phi = _inclination(inclination_deg)
+    phi, n = _surface_orientation(inclination_deg, heading_deg, normal)
     p = _bounded(surface_position, "--surface-position", [_POSITION_BOUND])
     v = _bounded(surface_velocity, "--surface-velocity", [_SPEED_BOUND])
     with _recorded_warnings() as recorded:
         lib = Library.open(library)
-        seq = lib.query(p, v, phi)
+        seq = lib.query(p, v, phi, normal=n)
     ground = lib.spec.limits.ground_height
     own = {}
     if seq.extrapolated:
-        own["extrapolated"] = (_clamped(lib, float(p[2]), phi, v)
+        own["extrapolated"] = (_clamped(lib, float(p[2]), seq.inclination, _track_velocity(v, n))
                                or "the lookup was clamped to the library grid (extrapolated)")
     below = _below_ground(np.asarray(seq.states), ground, "chain states", "k")
     if below:
@@ -389,10 +431,12 @@ def query(library: str | None, inclination_deg: float, surface_position: tuple[f
     lines = _warn(own, recorded)
     if as_json:
         click.echo(json.dumps({**_chain_json(seq), "below_ground": bool(below), "warnings": lines,
-                               "library": lib.path}))
+                               "library": lib.path, "normal": None if n is None else n.tolist()}))
         return
     where = " ".join(f"{x:g}" for x in surface_position)
-    _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, inclination {inclination_deg:g} deg")
+    how = (f"inclination {inclination_deg:g} deg" if n is None else
+           f"normal ({' '.join(f'{c:.4g}' for c in n)}), inclination {math.degrees(seq.inclination):.4g} deg")
+    _print_chain(seq, f"LODW chain from {lib.path}: surface at ({where}) m, {how}")
     cells = "; ".join(f"{list(ix)} w={w:.3f}" for ix, w in seq.cells)
     note = ", EXTRAPOLATED (clamped to the grid)" if seq.extrapolated else ""
     click.echo(f"lookup: {seq.lookup}{note}; cells {cells}")
@@ -429,7 +473,7 @@ _CSV_HEADER = "t,px,py,pz,vx,vy,vz,ax,ay,az,jx,jy,jz"
               help="ow: through the library's LODWs; te: two-end baseline, straight to the target.")
 @click.option("--quad-state", type=float, nargs=9, required=True, metavar="PX PY PZ VX VY VZ AX AY AZ",
               help="Current quadrotor state (m, m/s, m/s^2).")
-@click.option("--inclination-deg", type=float, required=True, help="Surface inclination (degrees, 0-90).")
+@_surface_options
 @click.option("--surface-position", type=float, nargs=3, required=True, metavar="X Y Z",
               help="Detected contact point at t = 0 (m).")
 @click.option("--surface-velocity", type=float, nargs=3, required=True, metavar="VX VY VZ",
@@ -439,7 +483,8 @@ _CSV_HEADER = "t,px,py,pz,vx,vy,vz,ax,ay,az,jx,jy,jz"
               help=f"Write samples t, p, v, a, j at {CSV_RATE:g} Hz.")
 @click.option("--plot", "plot_out", type=click.Path(dir_okay=False), default=None,
               help="Draw the trajectory, waypoints and surface in the Y-Z plane (PNG, PDF, SVG).")
-def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclination_deg: float,
+def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclination_deg: float | None,
+         heading_deg: float | None, normal: tuple[float, float, float] | None,
          surface_position: tuple[float, float, float], surface_velocity: tuple[float, float, float], as_json: bool,
          csv_out: str | None, plot_out: str | None) -> int:
     """One planning step (Algorithm 2) at t = 0: rendezvous time, waypoints and segments.
@@ -448,12 +493,12 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
     Warns (stderr) when the surface at the rendezvous is outside the library grid (OW: the
     lookup is clamped to it) or when waypoints or the trajectory go below the ground.
     """
-    phi = _inclination(inclination_deg)
+    phi, n = _surface_orientation(inclination_deg, heading_deg, normal)
     x = _bounded(quad_state, "--quad-state", [_POSITION_BOUND, _SPEED_BOUND, _ACCELERATION_BOUND])
     p_s = _bounded(surface_position, "--surface-position", [_POSITION_BOUND])
     v_s = _bounded(surface_velocity, "--surface-velocity", [_SPEED_BOUND])
     _check_output(csv_out, "--csv")
-    surf = SurfacePrediction(0.0, p_s, v_s, phi)
+    surf = SurfacePrediction(0.0, p_s, v_s, phi, normal=n)
     with _recorded_warnings() as recorded:
         lib = Library.open(library)
         planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
@@ -469,7 +514,7 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
                      "to": f"waypoint {res.k - i}" if res.k - i > 0 else "target"}
                     for i, (s, e) in enumerate(zip(b[:-1], b[1:], strict=True))]
         if ow:
-            clamped = _clamped(lib, float(surf.state_at(res.end_time)[0][2]), phi, v_s)
+            clamped = _clamped(lib, float(surf.state_at(res.end_time)[0][2]), surf.inclination, _track_velocity(v_s, n))
             if clamped:
                 own["extrapolated"] = clamped
         ground = lib.spec.limits.ground_height
@@ -487,6 +532,7 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
             "status": str(res.status), "reason": res.reason, "method": method, "library": lib.path,
             "T_f": res.T_f if traj is not None else None, "end_time": res.end_time if traj is not None else None,
             "k": res.k, "ruckig_calls": res.ruckig_calls, "state_outside_limits": res.state_outside_limits,
+            "frame_yaw": res.frame_yaw,
             "target": res.target.tolist() if res.target is not None else None,
             "waypoints": res.waypoints.tolist(), "segments": segments,
             "extrapolated": "extrapolated" in own, "below_ground": "below_ground" in own, "warnings": lines,
