@@ -79,19 +79,20 @@ __all__ = ["PlanResult", "PlanStatus", "Planner", "PlannerSettings", "SurfacePre
 #: Shortest first segment (s): ``k`` is capped so that ``T_f - k T`` is at least this.
 MIN_FIRST_SEGMENT: float = 1e-3
 #: Library lookups are cached per (inclination, height rounded to this many metres[, speed]).
-CACHE_HEIGHT_QUANTUM: float = 0.01
+CACHE_HEIGHT_QUANTUM: float = 0.05
 #: Inclination quantum (rad) of the lookup cache key.  The library is queried at the quantised
 #: inclination and Property 2 carries the chain to the exact target (an acceleration shift of at
 #: most ``g sin(quantum / 2)``, 0.09 m/s^2), so a detector's normal jitter reuses the cached chain.
 CACHE_INCLINATION_QUANTUM: float = math.radians(1.0)
 #: Speed-axis quantum (m/s) of the lookup cache key (libraries with a surface-speed axis).
 CACHE_SPEED_QUANTUM: float = 0.01
+#: An acceleration shift (m/s^2) of a cached chain below this is treated as none (rounding of the
+#: quantised inclination): the fast checks on the stored extrema then apply.
+ACCEL_SHIFT_TOL: float = 1e-9
 #: Library lookups kept in the cache.
 CACHE_SIZE: int = 64
 #: The planner's logger: internal errors caught by :meth:`Planner.step` are logged here as warnings.
 logger = logging.getLogger(__name__)
-#: Samples per waypoint link used to bound its velocity after a shift (exact at the phase ends).
-_LINK_VELOCITY_SAMPLES: int = 64
 
 
 class PlanStatus(enum.StrEnum):
@@ -402,8 +403,8 @@ class _Chain:
     vel_hi_upto: np.ndarray  # (N, 3): the maxima
     acc_lo_upto: np.ndarray  # (N, 3): row i the acceleration minima over links 0..i (exact)
     acc_hi_upto: np.ndarray  # (N, 3): the maxima
-    vel_samples: np.ndarray  # (N, M, 3): velocity samples of each link (uniform and at its phase ends)
-    s_samples: np.ndarray  # (N, M): their time before the target
+    phases: np.ndarray  # (M, 6) constant-jerk phases of the links, by link: axis, v0, a0, jerk, duration, s0
+    phase_end: np.ndarray  # (N,) row i: the number of phase rows of links 0..i
     z_lo: tuple  # (N,) lowest z of each link
     cover: np.ndarray
 
@@ -424,7 +425,34 @@ class _Solved:
     target: np.ndarray
 
 
-def _forward_nearest(positions: np.ndarray, p_q: np.ndarray) -> int:
+def phase_extrema(rows: np.ndarray, dv0: Any, da: Any, per_row: bool = False) -> tuple:
+    """Velocity and acceleration extrema of constant-jerk phases moved by a free-motion shift.
+
+    ``rows`` ``(M, 6)``: axis, ``v0``, ``a0``, jerk ``j``, duration ``h``, ``s0`` (see
+    :meth:`Planner._link_checks`).  The shift adds ``dv0`` to each phase's start velocity and
+    ``da`` to its acceleration (scalars or ``(M,)``); in a phase ``a(tau) = a0 + da + j tau`` and
+    ``v(tau) = v0 + dv0 + (a0 + da) tau + j tau^2 / 2``, so the velocity is extreme at the
+    phase's ends or at ``tau* = -(a0 + da) / j`` inside it.  Returns the minima and maxima of
+    ``v`` and ``a``: over all rows, or per row with ``per_row``.
+    """
+    v0 = rows[:, 1] + dv0
+    a0 = rows[:, 2] + da
+    j, h = rows[:, 3], rows[:, 4]
+    v1 = v0 + h * (a0 + 0.5 * h * j)
+    a1 = a0 + h * j
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau = np.where(j != 0.0, -a0 / j, -1.0)
+    inside = (tau > 0.0) & (tau < h)
+    vv = np.where(inside, v0 + 0.5 * a0 * np.where(inside, tau, 0.0), v0)  # v(tau*) = v0 + a0 tau*/2
+    v_lo = np.minimum(np.minimum(v0, v1), vv)
+    v_hi = np.maximum(np.maximum(v0, v1), vv)
+    a_lo, a_hi = np.minimum(a0, a1), np.maximum(a0, a1)
+    if per_row:
+        return v_lo, v_hi, a_lo, a_hi
+    return float(v_lo.min()), float(v_hi.max()), float(a_lo.min()), float(a_hi.max())
+
+
+def forward_nearest(positions: np.ndarray, p_q: np.ndarray) -> int:
     """GetForwardNearestLODW: the first ``i`` with ``(p_wi - p_q) . (p_w(i-1) - p_wi) < 0`` gives ``k = i-1``.
 
     ``positions`` is ``(N+1, 3)`` (row 0 the target); without a sign change ``k = N``.
@@ -626,41 +654,42 @@ class Planner:
     def _link_checks(self, states: np.ndarray, cover: np.ndarray) -> _Chain:
         """Plan every link once; shifts keep its jerk, so its post-check holds for all shifts with ``d_a = 0``.
 
-        Per link it keeps the velocity and acceleration extrema (accelerations exactly: they
-        are piecewise linear, extreme at the phase ends) and the velocity samples with their
-        time before the target, for shifts with ``d_a != 0``.
+        Per link it keeps the constant-jerk phases of every axis (start velocity and
+        acceleration, jerk, duration and ``s0``, the time before the target at the phase's
+        start), from which the velocity and acceleration extrema are exact: the acceleration is
+        linear in a phase, the velocity quadratic (extreme at the phase ends or where the
+        acceleration crosses zero), also after a shift with ``d_a != 0``.
         """
         n = states.shape[0] - 1
         T = self.segment_time
         ok = np.zeros(n, dtype=bool)
-        vlo, vhi = np.full((n, 3), -np.inf), np.full((n, 3), np.inf)
-        alo, ahi = np.full((n, 3), -np.inf), np.full((n, 3), np.inf)
         zlo = np.full(n, -np.inf)
-        frac = np.linspace(0.0, T, _LINK_VELOCITY_SAMPLES)
-        samples: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        rows: list[np.ndarray] = []
+        ends = np.zeros(n, dtype=np.int64)
         for i in range(n):
             traj = self._plan(states[i + 1], states[i], T)
-            if traj is None or traj.duration > T + DURATION_TOL:
-                continue
-            piece = Trajectory.from_phases([_ruckig.axis_phases(traj, 0.0)])
-            ok[i] = self._post_check(piece) is None
-            _, v, _, _ = piece.sample(frac)
-            vlo[i], vhi[i] = v.min(axis=0), v.max(axis=0)
-            zlo[i] = traj.position_extrema[2].min
-            knots = piece.knots
-            _, _, a, _ = piece.sample(knots)
-            alo[i], ahi[i] = a.min(axis=0), a.max(axis=0)
-            times = np.concatenate([frac, knots])
-            samples[i] = (piece.sample(times)[1], (i + 1) * T - times)  # with the time before the target
-        # padded to one array (repeating a link's last sample); unreachable links are rejected by link_ok first
-        m = max((s.size for _, s in samples.values()), default=1)
-        vs, ss = np.zeros((n, m, 3)), np.zeros((n, m))
-        for i, (v, s) in samples.items():
-            vs[i] = np.vstack([v, np.repeat(v[-1:], m - s.size, axis=0)])
-            ss[i] = np.append(s, np.full(m - s.size, s[-1]))
+            if traj is not None and traj.duration <= T + DURATION_TOL:
+                phases = _ruckig.axis_phases(traj, 0.0)
+                ok[i] = self._post_check(Trajectory.from_phases([phases])) is None
+                zlo[i] = traj.position_extrema[2].min
+                for ax, (knots, starts, jerks) in enumerate(phases):
+                    rows.append(np.column_stack([np.full(jerks.size, float(ax)), starts[:, 1], starts[:, 2], jerks,
+                                                 np.diff(knots), (i + 1) * T - knots[:-1]]))
+            ends[i] = sum(r.shape[0] for r in rows)
+        table = np.vstack(rows) if rows else np.zeros((0, 6))
+        vlo, vhi, alo, ahi = (np.full((n, 3), fill) for fill in (np.inf, -np.inf, np.inf, -np.inf))
+        start = 0
+        for i in range(n):  # per link (unreachable links have no rows and are rejected by link_ok first)
+            part = table[start:ends[i]]
+            start = ends[i]
+            for ax in range(3):
+                rows_ax = part[part[:, 0] == ax]
+                if rows_ax.size:
+                    v_lo, v_hi, a_lo, a_hi = phase_extrema(rows_ax, 0.0, 0.0)
+                    vlo[i, ax], vhi[i, ax], alo[i, ax], ahi[i, ax] = v_lo, v_hi, a_lo, a_hi
         return _Chain(states=states, link_ok=ok, vel_lo_upto=np.minimum.accumulate(vlo),
                       vel_hi_upto=np.maximum.accumulate(vhi), acc_lo_upto=np.minimum.accumulate(alo),
-                      acc_hi_upto=np.maximum.accumulate(ahi), vel_samples=vs, s_samples=ss,
+                      acc_hi_upto=np.maximum.accumulate(ahi), phases=table, phase_end=ends,
                       z_lo=tuple(zlo.tolist()), cover=cover)
 
     def _links_ok(self, chain: _Chain, d: np.ndarray, k: int) -> bool:
@@ -682,11 +711,14 @@ class Planner:
         dv, da = d[3:6], d[6:9]
         dz, dvz, T = float(d[2]), float(dv[2]), self.segment_time
         floor = self.limits.min_height
-        if not (da[0] == 0.0 and da[1] == 0.0 and da[2] == 0.0):
+        if max(abs(float(da[0])), abs(float(da[1])), abs(float(da[2]))) > ACCEL_SHIFT_TOL:
             if np.any(chain.acc_hi_upto[k - 1] + da > self._amax) or np.any(chain.acc_lo_upto[k - 1] + da < self._amin):
                 return False
-            v = chain.vel_samples[:k] + dv - chain.s_samples[:k, :, None] * da
-            if np.any(np.abs(v) > self._vmax):
+            rows = chain.phases[:chain.phase_end[k - 1]]
+            axis = rows[:, 0].astype(np.intp)
+            v_lo, v_hi, _, _ = phase_extrema(rows, dv[axis] - rows[:, 5] * da[axis], da[axis], per_row=True)
+            vmax = self._vmax[axis]
+            if np.any(v_hi > vmax) or np.any(v_lo < -vmax):
                 return False
             daz = float(da[2])
             for i, z in enumerate(chain.z_lo[:k]):
@@ -747,7 +779,7 @@ class Planner:
         else:
             d = target - chain.states[0]
             waypoints = shift_waypoints_unchecked(chain.states, d, T)
-            k = _forward_nearest(waypoints[:, 0:3], xq[0:3])
+            k = forward_nearest(waypoints[:, 0:3], xq[0:3])
             k = max(min(k, int(math.floor((T_f - MIN_FIRST_SEGMENT) / T))), 0)
             ks = [k, k - 1] if k > 0 else [0]
         why = "first segment unreachable"

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import _ruckig
 from .constants import GRAVITY
-from .dynamics import surface_frame
+from .dynamics import rotate_states, surface_frame, yaw_matrix
 from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
@@ -143,6 +143,9 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     """Draw one planning result: the path in the Y-Z plane with its waypoints and the surface (left),
     its velocity and its thrust-to-weight ratio over time (right, two axes).
 
+    At a heading other than the canonical one, everything is drawn in the plan's heading frame
+    (``result.frame_yaw``: y along the car's track, z up), where the manoeuvre is planar.
+
     Parameters
     ----------
     result : PlanResult
@@ -158,6 +161,13 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
         raise LodwError(f"nothing to plot: the planner holds ({result.reason})")
     plt = _pyplot()
     traj = result.trajectory
+    waypoints = result.waypoints
+    frame = "Y-Z plane"
+    if result.frame_yaw != 0.0:
+        traj = traj.local()
+        waypoints = rotate_states(waypoints, yaw_matrix(result.frame_yaw).T)
+        surface = surface.rotated(result.frame_yaw)
+        frame = "heading frame (y along the track)"
     t = np.linspace(traj.start_time, traj.end_time, max(50, int(traj.duration * 200)))
     p, v, a, _ = traj.sample(t)
     fig = plt.figure(figsize=(12, 4.8), layout="constrained")
@@ -168,8 +178,8 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     bounds = traj.segment_times
     ends = np.array([traj.state_at(b)[0:3] for b in bounds])
     ax.plot(ends[:, 1], ends[:, 2], "o", ms=4, color="C0", label="segment ends (waypoints)")
-    ax.plot(result.waypoints[:, 1], result.waypoints[:, 2], "x", ms=6, color="C3",
-            label="shifted LODWs used" if result.waypoints.shape[0] > 1 else "terminal state")
+    ax.plot(waypoints[:, 1], waypoints[:, 2], "x", ms=6, color="C3",
+            label="shifted LODWs used" if waypoints.shape[0] > 1 else "terminal state")
     _, y_s = surface_frame(float(surface.inclination))
     for when, style, label in ((traj.start_time, ":", "surface now"), (traj.end_time, "-", "surface at rendezvous")):
         p_s, _ = surface.state_at(when)
@@ -181,7 +191,7 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     ax.set_ylabel("z (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), borderaxespad=0.0, ncols=2)
-    ax.set_title("path in the Y-Z plane")
+    ax.set_title(f"path in the {frame}")
     axv.plot(t, v[:, 1], label="v_y")
     axv.plot(t, v[:, 2], label="v_z")
     axv.set_ylabel("velocity (m/s)")

@@ -4,7 +4,8 @@ Measures, each in a fresh interpreter (median of ``--runs`` runs, interleaved):
 
 * the baseline: ``import numpy, scipy.special, scipy.optimize, scipy.linalg, h5py, ruckig``
   (the third-party modules the runtime legitimately needs);
-* the runtime: ``import lodwlib; lodwlib.Planner()`` (the planner with the shipped library).
+* the runtime: ``import lodwlib; lodwlib.Planner(); lodwlib.PerchingController(1.0)`` (the
+  planner and the controller with the shipped library).
 
 Each time is taken inside the child with ``time.perf_counter`` around the statement, so the
 interpreter start-up itself is excluded. Prints both medians, their difference and ratio, and
@@ -30,7 +31,7 @@ FORBIDDEN = ("joblib", "tqdm", "dask", "distributed", "click", "matplotlib", "ro
 BUDGET_S = 0.2
 
 BASELINE = "import numpy, scipy.special, scipy.optimize, scipy.linalg, h5py, ruckig"
-RUNTIME = "import lodwlib; lodwlib.Planner()"
+RUNTIME = "import lodwlib; lodwlib.Planner(); lodwlib.PerchingController(1.0)"
 
 _CHILD = """
 import json, sys, time

@@ -55,6 +55,11 @@ def cmd_compare(args: argparse.Namespace) -> None:
     same_reason = sum(oa[i]["reason"] == ob[i]["reason"] for i in idx)
     print(f"same verdict {sum(x == y for x, y in zip(sa, sb, strict=True))}/{len(idx)}, "
           f"same reason {same_reason}/{len(idx)}")
+    both = [i for i in idx if oa[i]["impact"] and ob[i]["impact"]]
+    if both:
+        dev = {k: max(abs(oa[i]["impact"][k] - ob[i]["impact"][k]) for i in both) for k in oa[both[0]]["impact"]}
+        print("largest impact difference over the trials both reached: "
+              + ", ".join(f"{k} {v:.2g}" for k, v in dev.items()))
     r = mcnemar(sa, sb)
     print(f"discordant: {r['a_only']} only in {args.a}, {r['b_only']} only in {args.b}; McNemar p = {r['p_value']:.3g}")
     for i in idx:

@@ -24,13 +24,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: Modules the runtime must not load (the import-time budget of scripts/bench_import.py).
 FORBIDDEN = ("joblib", "tqdm", "dask", "distributed", "click", "matplotlib", "rotorpy", "scipy.stats")
 
-#: Known violations in files other helpers are changing now: tolerated, not required.
-KNOWN_PRIVATE_IMPORTS = {
-    "tests/test_planner.py: from lodwlib.planner import _forward_nearest",
-    "scripts/reproduce_paper.py: from lodwlib.sim.runner import _library",
-    "cli/main.py: from lodwlib._atomic import atomic_path",
-    "cli/main.py: from lodwlib._parallel import BACKENDS",
-}
+#: Known violations (none left).
+KNOWN_PRIVATE_IMPORTS: set[str] = set()
 
 
 def _loaded_after(statement: str) -> list[str]:
@@ -42,6 +37,9 @@ def _loaded_after(statement: str) -> list[str]:
 
 def test_runtime_does_not_import_the_build_side() -> None:
     assert _loaded_after("import lodwlib; lodwlib.Planner()") == []
+    assert _loaded_after("import lodwlib; c = lodwlib.PerchingController(1.0); "
+                         "c.update(0.0, [0, -3, 2], [0, 0, 0], [0, 0, 0, 1], "
+                         "lodwlib.Detection(0.0, [0, 0, 1.2], [0, -0.94, 0.34]))") == []
     # the build module itself is cheap to import (joblib and tqdm only when a build runs)
     assert _loaded_after("from lodwlib import BuildReport, build_library; import lodwlib.build") == []
     # the check can fail: running a parallel map does load joblib

@@ -16,8 +16,8 @@ from lodwlib.planner import (
     PlanResult,
     PlanStatus,
     SurfacePrediction,
-    _forward_nearest,
     complementary_shift,
+    forward_nearest,
 )
 
 PHI = math.radians(70.0)
@@ -102,7 +102,7 @@ def test_settings_and_sigmoid() -> None:
             PlannerSettings(**bad)
 
 
-def test_forward_nearest_against_brute_force() -> None:
+def testforward_nearest_against_brute_force() -> None:
     rng = np.random.default_rng(1)
     for _ in range(500):
         n = int(rng.integers(1, 7))
@@ -113,11 +113,11 @@ def test_forward_nearest_against_brute_force() -> None:
             if np.dot(pos[i] - q, pos[i - 1] - pos[i]) < 0:
                 want = i - 1
                 break
-        assert _forward_nearest(pos, q) == want
+        assert forward_nearest(pos, q) == want
     line = np.array([[0.0, 0, 0], [0, -1, 0], [0, -2, 0], [0, -3, 0]])
-    assert _forward_nearest(line, np.array([0.0, -5, 0])) == 3  # behind every waypoint
-    assert _forward_nearest(line, np.array([0.0, -1.5, 0])) == 1  # between w2 and w1
-    assert _forward_nearest(line, np.array([0.0, -0.5, 0])) == 0  # past w1
+    assert forward_nearest(line, np.array([0.0, -5, 0])) == 3  # behind every waypoint
+    assert forward_nearest(line, np.array([0.0, -1.5, 0])) == 1  # between w2 and w1
+    assert forward_nearest(line, np.array([0.0, -0.5, 0])) == 0  # past w1
 
 
 def test_complementary_shift_is_the_weighted_least_squares_optimum() -> None:
@@ -410,3 +410,22 @@ def test_fuzz_never_raises(library: Library, full: bool) -> None:
             assert np.all(np.isfinite(res.trajectory.state_at(res.time)))
         seen.add(res.status)
     assert seen == set(PlanStatus)
+
+
+def test_phase_extrema_against_dense_sampling() -> None:
+    """The chain's exact per-phase velocity/acceleration extrema, shifted by (dv, da), against a dense grid."""
+    from lodwlib.planner import phase_extrema
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        m = 5
+        rows = np.column_stack([np.zeros(m), rng.normal(size=m), 3 * rng.normal(size=m), 20 * rng.normal(size=m),
+                                rng.uniform(0, 0.3, m), rng.uniform(0, 2, m)])
+        dv, da = rng.normal(), rng.normal()
+        lo, hi, alo, ahi = phase_extrema(rows, dv - rows[:, 5] * da, da, per_row=True)
+        for r, vl, vh, al, ah in zip(rows, lo, hi, alo, ahi, strict=True):
+            tau = np.linspace(0.0, r[4], 4001)
+            v = r[1] + r[2] * tau + r[3] * tau**2 / 2 + dv - (r[5] - tau) * da
+            a = r[2] + da + r[3] * tau
+            assert vl == pytest.approx(v.min(), abs=1e-6) and vh == pytest.approx(v.max(), abs=1e-6)
+            assert al == pytest.approx(a.min(), abs=1e-9) and ah == pytest.approx(a.max(), abs=1e-9)
