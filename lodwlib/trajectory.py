@@ -18,6 +18,7 @@ rotated about z by :attr:`Trajectory.yaw` into the world frame.  With
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 
@@ -83,7 +84,7 @@ class Trajectory:
         of every output (``0``: none).  See :meth:`rotated`.
     """
 
-    __slots__ = ("_axes", "_rot", "segment_times", "start_time", "end_time", "yaw")
+    __slots__ = ("_axes", "_lists", "_rot", "segment_times", "start_time", "end_time", "yaw")
 
     def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float], yaw: float = 0.0) -> None:
         self._axes = tuple(axes)
@@ -93,6 +94,7 @@ class Trajectory:
         self.end_time = float(self.segment_times[-1])
         self.yaw = float(yaw)
         self._rot = None if self.yaw == 0.0 else yaw_matrix(self.yaw)
+        self._lists: list | None = None  # the phases as Python floats, for scalar samples (made on first use)
 
     @classmethod
     def from_phases(cls, segments: Sequence[list[_Axis]]) -> Trajectory:
@@ -145,11 +147,36 @@ class Trajectory:
             m, m/s, m/s^2, m/s^3.  Outside ``[start_time, end_time]``: zero-jerk
             continuation (see the module docstring).
         """
+        if isinstance(t, float | int | np.floating | np.integer):
+            return self._sample_scalar(float(t))
         tt = np.asarray(t, dtype=np.float64)
         out = np.stack([_eval(*axis, tt) for axis in self._axes], axis=-2)  # (..., 3, 4)
         if self._rot is not None:
             out = np.einsum("ij,...jk->...ik", self._rot, out)
         return out[..., 0], out[..., 1], out[..., 2], out[..., 3]
+
+    def _sample_scalar(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sample` at one time, in float arithmetic (the same operations as :func:`_eval`, bitwise;
+        a control loop samples a few times per cycle, where numpy's per-call overhead dominates)."""
+        if self._lists is None:
+            self._lists = [(kn.tolist(), st.tolist(), jk.tolist(), _end_state(kn, st, jk).tolist())
+                           for kn, st, jk in self._axes]
+        rows = []
+        for knots, starts, jerks, end in self._lists:
+            if t >= knots[-1]:
+                s0, s1, s2 = end
+                tau, j = t - knots[-1], 0.0
+            else:
+                i = min(max(bisect.bisect_right(knots, t) - 1, 0), len(jerks) - 1)
+                s0, s1, s2 = starts[i]
+                tau = t - knots[i]
+                j = 0.0 if t < knots[0] else jerks[i]
+            rows.append([s0 + tau * (s1 + tau * (0.5 * s2 + tau * j / 6.0)), s1 + tau * (s2 + 0.5 * tau * j),
+                         s2 + tau * j, j])
+        out = np.array(rows)  # (3, 4): axis x [p, v, a, j]
+        if self._rot is not None:
+            out = self._rot @ out
+        return out[:, 0], out[:, 1], out[:, 2], out[:, 3]
 
     def tabulate(self, rate: float = 100.0) -> np.ndarray:
         """Samples at ``rate`` Hz from ``start_time`` to ``end_time`` (both included).
@@ -235,11 +262,14 @@ class Trajectory:
         c1 = c0 + jerk * width
         j2 = np.einsum("ij,ij->j", jerk, jerk)
         with np.errstate(divide="ignore", invalid="ignore"):
-            tau = np.clip(np.where(j2 > 0.0, -np.einsum("ij,ij->j", c0, jerk) / j2, 0.0), 0.0, width)
+            tau = np.minimum(np.maximum(np.where(j2 > 0.0, -np.einsum("ij,ij->j", c0, jerk) / j2, 0.0), 0.0), width)
         cmin = c0 + jerk * tau
         n2min = np.einsum("ij,ij->j", cmin, cmin)
-        cross = np.cross(c0, jerk, axis=0)
-        r2 = np.einsum("ij,ij->j", cross, cross)
+        # |c0 x j|^2 written out (numpy's cross costs more than the rest of this method)
+        cx = c0[1] * jerk[2] - c0[2] * jerk[1]
+        cy = c0[2] * jerk[0] - c0[0] * jerk[2]
+        cz = c0[0] * jerk[1] - c0[1] * jerk[0]
+        r2 = cx * cx + cy * cy + cz * cz
         with np.errstate(divide="ignore", invalid="ignore"):
             rate2 = np.where(n2min > FREE_FALL_ACCEL**2, r2 / (n2min * n2min), np.where(j2 > 0.0, math.inf, 0.0))
         n2max = max(float(np.einsum("ij,ij->j", c0, c0).max()), float(np.einsum("ij,ij->j", c1, c1).max()))

@@ -168,3 +168,28 @@ def test_body_rate_analytic_case() -> None:
     # free fall with jerk: the body rate is not bounded
     axes[2] = (knots, np.array([[0.0, 0.0, -GRAVITY]]), np.array([0.0]))
     assert Trajectory(axes, knots).thrust_and_body_rate()[1] == math.inf
+
+
+def test_scalar_sample_is_bitwise_the_vectorised_one() -> None:
+    """The float fast path of ``sample(t)`` for one time equals the array path (bitwise at yaw 0)."""
+    rng = np.random.default_rng(5)
+    lim = VehicleLimits()
+    for _ in range(20):
+        x0, x1 = rng.normal(size=9), rng.normal(size=9)
+        x0[6:9] *= 0.5
+        x1[6:9] *= 0.5
+        traj = _ruckig.plan(x0, x1, lim)
+        if traj is None:
+            continue
+        tr = Trajectory.from_phases([_ruckig.axis_phases(traj, 1.0)])
+        for yaw in (0.0, 0.9):
+            T = tr.rotated(yaw)
+            ts = np.concatenate([rng.uniform(T.start_time - 0.5, T.end_time + 0.5, 60), T.knots])
+            arr = T.sample(ts)
+            for k, t in enumerate(ts):
+                one = T.sample(float(t))
+                for a, b in zip(arr, one, strict=True):
+                    if yaw == 0.0:
+                        np.testing.assert_array_equal(a[k], b)
+                    else:
+                        np.testing.assert_allclose(a[k], b, atol=1e-12)
