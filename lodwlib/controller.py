@@ -417,6 +417,7 @@ class PerchingController:
         if a_meas is None and self._prev_v is not None and dt > 0.0:
             a_meas = (v - self._prev_v) / dt
         self._prev_t, self._prev_v = t, v
+        before = self.observer.estimate  # contact is judged against the estimate before this measurement
         if a_meas is not None:  # the first measurement starts the observer's thrust model
             disturbance = self.observer.update(dt, a_meas, b3, self.mass, period=self.control_period)
         else:
@@ -429,7 +430,7 @@ class PerchingController:
             if math.isfinite(self._contact_time) and self._contact_time <= t:
                 return self._done(t, q, "done: contact reported")
             if a_meas is not None and self._last is not None:
-                expected = self._last.acceleration + disturbance
+                expected = self._last.acceleration + before
                 if float(np.linalg.norm(a_meas - expected)) > self.settings.contact_accel:
                     return self._done(t, q, "done: contact sensed (sudden deceleration)")
             if self._plan is not None and t > self._plan.end_time + self.settings.contact_grace:

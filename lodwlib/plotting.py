@@ -262,10 +262,11 @@ def _draw_path(ax: Any, log: Any, result: Any, inclination: float, first: int | 
 
 def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike[str],
                plant: str | None = None) -> None:
-    """Draw one simulated trial: the path in the Y-Z plane with the surface over time, the planned
-    trajectories and their LODWs (left: the manoeuvre, limits by :func:`trial_view`, and a close-up of the
-    final approach to scale), and the distance to the contact point, the roll and the thrust over time
-    (right, one axis each).
+    """Draw one simulated trial: the path in the car's vertical plane (the log's heading frame:
+    y along the track) with the surface over time, the planned trajectories and their LODWs (left:
+    the manoeuvre, limits by :func:`trial_view`, and a close-up of the final approach to scale),
+    and the distance to the contact point, the roll and the thrust over time (right, one axis
+    each).
 
     Parameters
     ----------
@@ -294,7 +295,7 @@ def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike
     ax.set_ylim(z0, z1)
     ax.set_xlabel("y (m)")
     ax.set_ylabel("z (m)")
-    ax.set_title("path in the Y-Z plane, the manoeuvre (axes not to scale)", fontsize=10)
+    ax.set_title("path in the car's vertical plane (y along its track), the manoeuvre (axes not to scale)", fontsize=10)
     ax.legend(**_BESIDE)
     _draw_path(axc, log, result, inclination, first, legend=False)
     c = TRIAL_CLOSEUP_HALF_WIDTH

@@ -1,14 +1,12 @@
 """Tests of lodwlib.estimator: Detection, EstimatorSettings, SurfaceEstimator.
 
-The ``predict`` tests need ``SurfacePrediction(normal=..., yaw_rate=...)`` (the planner change
-being merged separately); until ``lodwlib.planner.SurfacePrediction`` accepts ``normal`` they
-are skipped (``needs_normal``).  Everything else goes through :meth:`SurfaceEstimator.estimate`.
+The ``predict`` tests build ``SurfacePrediction(normal=..., yaw_rate=...)``; everything else goes
+through :meth:`SurfaceEstimator.estimate`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import math
 
 import numpy as np
@@ -26,10 +24,7 @@ from lodwlib.estimator import (
 )
 from lodwlib.planner import SurfacePrediction
 from lodwlib.sim.scenario import Scenario
-from lodwlib.sim.world import Car
-
-HAS_NORMAL = "normal" in inspect.signature(SurfacePrediction).parameters
-needs_normal = pytest.mark.skipif(not HAS_NORMAL, reason="SurfacePrediction(normal=, yaw_rate=) not merged yet")
+from lodwlib.sim.world import CarWorld
 
 PHI = math.radians(70.0)
 NORMAL = np.array([0.0, -math.sin(PHI), math.cos(PHI)])
@@ -129,19 +124,24 @@ def reference_kf(accel_std: float, meas_std: float):
 
 
 def test_cv_is_the_sim_kf_on_the_sim_car():
-    """Default CV behaviour = the simulator's filter (same init, same update), on the sim's own car;
-    and its position std is honest there (normalised error variance near 1)."""
+    """Default CV behaviour = the simulator's former filter (same init, same update), on the sim's own
+    car; and how honest its position std is there.
+
+    Vertically the normalised error variance is near 1. Along the track it is about 1.7: the car's
+    velocity jitter there (U(-0.3, 0.3) m/s redrawn every period) is not the filter's white
+    acceleration, and the std comes out about 1.3x too small (docs/estimator.md).
+    """
     sc = Scenario()
     meas = sc.detect_noise / math.sqrt(3.0)
     worst, z2 = 0.0, []
-    for seed in range(12):
+    for seed in range(40):
         rng = np.random.default_rng(seed)
-        car = Car(sc, rng)
+        car = CarWorld(sc, rng)
         ref = reference_kf(sc.kf_accel_std, meas)
         est = SurfaceEstimator(accel_std=sc.kf_accel_std, position_std=meas)
         for k in range(150):
             t = k * sc.period
-            d = car.detect()
+            d = car.detect(t).position
             x, P = ref(t, d)
             assert est.update(Detection(t, d, NORMAL))
             e = est.estimate(t)
@@ -153,7 +153,9 @@ def test_cv_is_the_sim_kf_on_the_sim_car():
             car.redraw()
             car.advance(sc.period)
     assert worst < 1e-12
-    assert 0.6 < float(np.mean(z2)) < 1.3
+    along, up = np.mean(z2, axis=0)
+    assert 0.6 < up < 1.3
+    assert 1.2 < along < 2.4
 
 
 def dwna_step(p: np.ndarray, v: np.ndarray, h: float, rng: np.random.Generator, accel_std: float):
@@ -393,9 +395,8 @@ def test_fuzz_never_raises(model):
             if e.valid:
                 assert np.all(np.isfinite(e.position)) and np.all(e.position_std >= 0.0)
                 assert abs(np.linalg.norm(e.normal) - 1.0) < 1e-9 and e.normal[2] >= 0.0
-            if HAS_NORMAL:
-                sp = est.predict(tq)
-                assert np.all(np.isfinite(sp.position)) == e.valid
+            sp = est.predict(tq)
+            assert np.all(np.isfinite(sp.position)) == e.valid
     assert accepted > 400
     # whatever state the fuzz left, clean detections bring the filter back within reinit_after + 1 of them
     n = est.settings.reinit_after + 1
@@ -524,7 +525,6 @@ def test_ct_beats_cv_on_a_circle_and_finds_the_yaw_rate():
 
 # ------------------------------------------------------------- predict
 
-@needs_normal
 @pytest.mark.parametrize("model", ["cv", "ct"])
 def test_predict_builds_the_surface_prediction(model):
     est, t = fed(model)
@@ -535,7 +535,6 @@ def test_predict_builds_the_surface_prediction(model):
     assert math.isclose(sp.inclination, e.inclination, abs_tol=1e-9)
 
 
-@needs_normal
 def test_predict_arc_matches_the_ct_extrapolation():
     """SurfacePrediction.state_at (with yaw_rate) follows the same arc as the CT filter's own extrapolation."""
     rng = np.random.default_rng(8)
@@ -552,7 +551,6 @@ def test_predict_arc_matches_the_ct_extrapolation():
         assert np.allclose(pos, e.position, atol=1e-6) and np.allclose(vel, e.velocity, atol=1e-6)
 
 
-@needs_normal
 @pytest.mark.parametrize("model", ["cv", "ct"])
 def test_predict_is_nan_when_invalid(model):
     est = SurfaceEstimator(model=model)

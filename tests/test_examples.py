@@ -23,4 +23,7 @@ def test_own_loop_example_perches() -> None:
     last = r.stdout.strip().splitlines()[-1]
     assert last.startswith("perched ")
     assert int(last.split()[1].split("/")[0]) >= 1, r.stdout
-    assert "lodwlib.sim" not in (ROOT / "examples" / "own_loop.py").read_text()
+    imports = [ln for ln in (ROOT / "examples" / "own_loop.py").read_text().splitlines()
+               if ln.startswith(("import ", "from "))]
+    assert not [ln for ln in imports if "lodwlib.sim" in ln]
+    assert [ln for ln in imports if "lodwlib" in ln] == ["from lodwlib import Detection, PerchingController"]

@@ -324,8 +324,13 @@ def assert_same_plan(a, b, R: np.ndarray) -> None:
         return
     assert abs(a.T_f - b.T_f) < 1e-9
     t = np.linspace(a.time, a.end_time + 0.1, 101)
-    for x, y in zip(a.trajectory.sample(t), b.trajectory.sample(t), strict=True):
+    sa, sb = a.trajectory.sample(t), b.trajectory.sample(t)
+    for x, y in zip(sa[:3], sb[:3], strict=True):
         np.testing.assert_allclose(y, x @ R.T, atol=YAW_TOL)
+    # the jerk jumps at phase boundaries: compare it away from them (knots of the two differ by rounding)
+    knots = np.concatenate([a.trajectory.knots, b.trajectory.knots])
+    away = np.min(np.abs(t[:, None] - knots[None, :]), axis=1) > 1e-9
+    np.testing.assert_allclose(sb[3][away], sa[3][away] @ R.T, atol=YAW_TOL)
     np.testing.assert_allclose(b.waypoints, rotate(a.waypoints, R), atol=YAW_TOL)
     np.testing.assert_allclose(b.target, rotate(a.target, R), atol=YAW_TOL)
 

@@ -31,14 +31,14 @@ def fly(plant, thrust, roll, seconds, wind=ZERO, every_step=None):
     out = []
     for i in range(round(seconds / DT)):
         w = wind(i * DT) if callable(wind) else wind
-        plant.step(thrust, roll, DT, w)
+        plant.step(thrust, roll_quaternion(roll), DT, w)
         out.append(plant.state())
     return out
 
 
 def hover_plant(**kw):
     p = RotorPyPlant(**kw)
-    p.reset(np.array([0.0, 0.0, 1.0]), ZERO, 0.0, p.mass * GRAVITY)
+    p.reset(np.array([0.0, 0.0, 1.0]), ZERO, roll_quaternion(0.0), p.mass * GRAVITY)
     return p
 
 
@@ -69,7 +69,7 @@ def test_quaternion_convention_matches_the_sagittal_roll():
         assert np.allclose(R, Rotation.from_euler("x", phi).as_matrix(), atol=1e-12)
         assert np.allclose(R[:, 2], [0.0, -math.sin(phi), math.cos(phi)], atol=1e-12)
         p = RotorPyPlant()
-        p.reset(ZERO, ZERO, phi, 4.0)
+        p.reset(ZERO, ZERO, roll_quaternion(phi), 4.0)
         s = p.state()
         assert s.roll == pytest.approx(phi, abs=1e-12)
         assert np.allclose(s.body_axis, Rotation.from_quat(p.quaternion).as_matrix()[:, 2], atol=1e-12)
@@ -82,7 +82,7 @@ def test_positive_roll_accelerates_towards_minus_y_like_the_sagittal_plant(aero,
     rp = RotorPyPlant(aero=aero)
     sp = SagittalPlant()
     for p in (rp, sp):
-        p.reset(np.array([0.0, 0.0, 1.0]), ZERO, 0.0, p.mass * GRAVITY)
+        p.reset(np.array([0.0, 0.0, 1.0]), ZERO, roll_quaternion(0.0), p.mass * GRAVITY)
     a_r = fly(rp, rp.mass * GRAVITY / math.cos(phi), phi, seconds)[-1]
     a_s = fly(sp, sp.mass * GRAVITY / math.cos(phi), phi, seconds)[-1]
     assert a_r.roll == pytest.approx(phi, abs=0.01)
@@ -136,7 +136,7 @@ def test_acceleration_is_the_actual_one():
     fly(p, 6.5, 0.4, 0.3, wind=wind)  # past the rotor and attitude transients
     for _ in range(100):
         s0 = p.state()
-        p.step(6.5, 0.4, DT, wind)
+        p.step(6.5, roll_quaternion(0.4), DT, wind)
         s1 = p.state()
         fd = (s1.velocity - s0.velocity) / DT
         assert np.allclose(0.5 * (s0.acceleration + s1.acceleration), fd, atol=2e-3)
@@ -148,7 +148,7 @@ def test_rk4_agrees_with_rotorpy_solve_ivp():
     b = hover_plant(integrator="solve_ivp")
     wind = rotorpy_wind(2.0, seed=3)
     for i in range(300):
-        cmd = (5.5 + math.sin(i / 40.0), 0.6 * math.sin(i / 60.0))
+        cmd = (5.5 + math.sin(i / 40.0), roll_quaternion(0.6 * math.sin(i / 60.0)))
         a.step(*cmd, DT, wind(i * DT))
         b.step(*cmd, DT, wind(i * DT))
     sa, sb = a.state(), b.state()
@@ -162,7 +162,7 @@ def test_calling_state_does_not_change_the_trajectory(gusty):
     wind = rotorpy_wind(2.0, seed=1) if gusty else (lambda t: np.array([0.0, -2.0, 0.0]))
     a, b = hover_plant(), hover_plant()
     for i in range(200):
-        cmd = (5.0 + 2.0 * math.sin(i / 30.0), 0.5 * math.sin(i / 50.0))
+        cmd = (5.0 + 2.0 * math.sin(i / 30.0), roll_quaternion(0.5 * math.sin(i / 50.0)))
         a.step(*cmd, DT, wind(i * DT))
         a.state()
         b.step(*cmd, DT, wind(i * DT))
@@ -175,7 +175,7 @@ def test_thrust_saturates_at_the_rotor_limit():
     s = fly(p, 3.0 * p.max_thrust, 0.0, 0.2)[-1]
     assert s.thrust == pytest.approx(p.max_thrust, rel=1e-6)
     assert np.all(p.rotor_speeds <= p.vehicle.rotor_speed_max)
-    p.reset(ZERO, ZERO, 0.0, 2.0 * p.max_thrust)
+    p.reset(ZERO, ZERO, roll_quaternion(0.0), 2.0 * p.max_thrust)
     assert p.state().thrust == pytest.approx(p.max_thrust)
     q = hover_plant()
     s = fly(q, -5.0, 0.0, 0.2)[-1]  # a negative command stops the rotors: free fall
@@ -203,7 +203,9 @@ def test_bad_input():
     with pytest.raises(InvalidInputError):
         RotorPyPlant(integrator="euler")
     with pytest.raises(InvalidInputError):
-        RotorPyPlant().reset(ZERO, ZERO, float("nan"), 1.0)
+        RotorPyPlant().reset(ZERO, ZERO, np.full(4, np.nan), 1.0)
+    with pytest.raises(InvalidInputError):
+        RotorPyPlant().reset(ZERO, ZERO, 0.3, 1.0)  # a roll angle is not an attitude
     with pytest.raises(InvalidInputError):
         rotorpy_wind(1.0, direction=ZERO)
     with pytest.raises(InvalidInputError):

@@ -44,12 +44,13 @@ stage when the wind is unchanged).  ``integrator="solve_ivp"`` calls
 simulation detects ground hits itself).
 
 Conventions (those of :class:`~lodwlib.sim.plant.SagittalPlant`): world Z up,
-RotorPy quaternions are scalar-last ``[x, y, z, w]`` (scipy's convention), the
-roll command ``phi`` is the attitude ``R_x(phi)`` (pitch 0, yaw 0), whose body
-thrust axis is ``b3 = (0, -sin phi, cos phi)``: a positive roll accelerates the
-vehicle towards -Y, ``a_y = -(f/m) sin phi``.  The reported roll is the angle
-of the thrust axis in the Y-Z plane, ``atan2(-b3_y, b3_z)``, and the roll rate
-the body rate about body x (both exact for a pure roll).
+RotorPy quaternions are scalar-last ``[x, y, z, w]`` (scipy's convention), body to
+world; the command is the attitude quaternion itself (``cmd_q``).  The paper's roll
+``phi`` is the attitude ``R_x(phi)`` (:func:`roll_quaternion`), whose body thrust axis
+is ``b3 = (0, -sin phi, cos phi)``: a positive roll accelerates the vehicle towards
+-Y, ``a_y = -(f/m) sin phi``.  :class:`~lodwlib.sim.plant.PlantState` reports the
+attitude and the body rates (its ``roll`` is the angle of the thrust axis in the Y-Z
+plane, ``atan2(-b3_y, b3_z)``, its ``roll_rate`` the rate about body x).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import as_finite_float, as_positive_float, as_vector3
+from .._validation import as_finite_array, as_finite_float, as_positive_float, as_vector3
 from ..constants import GRAVITY
 from ..errors import InvalidInputError
 from .plant import PlantState
@@ -126,12 +127,13 @@ def roll_quaternion(roll: float) -> np.ndarray:
     return np.array([math.sin(h), 0.0, 0.0, math.cos(h)])
 
 
-def _attitude(value: ArrayLike | float) -> np.ndarray:
-    """A quaternion command ``[x, y, z, w]`` (normalised), or :func:`roll_quaternion` of a roll angle."""
-    if np.ndim(value) == 0:
-        return roll_quaternion(as_finite_float(value, "roll"))
-    q = np.asarray(value, dtype=np.float64).reshape(4)
-    return q / np.linalg.norm(q)
+def _attitude(value: ArrayLike) -> np.ndarray:
+    """A quaternion ``[x, y, z, w]``, normalised (:class:`InvalidInputError` unless finite and nonzero)."""
+    q = as_finite_array(value, "attitude", (4,))
+    n = float(np.linalg.norm(q))
+    if n == 0.0:
+        raise InvalidInputError("attitude must be a nonzero quaternion")
+    return q / n
 
 
 class RotorPyPlant:
@@ -185,7 +187,7 @@ class RotorPyPlant:
         self._cmd = np.zeros(4)
         self._sdot: np.ndarray | None = None  # RotorPy's state derivative at self._s, computed by state()
         self._sdot_wind = np.zeros(3)  # the wind it was computed with
-        self.reset(np.zeros(3), np.zeros(3), 0.0, self.mass * GRAVITY)
+        self.reset(np.zeros(3), np.zeros(3), roll_quaternion(0.0), self.mass * GRAVITY)
 
     # -- the Plant interface -------------------------------------------------------------------------------------
     @property
@@ -197,15 +199,16 @@ class RotorPyPlant:
         """RotorPy's wind models (:func:`rotorpy_wind`)."""
         return rotorpy_wind(mean, seed, direction=direction)
 
-    def reset(self, position: ArrayLike, velocity: ArrayLike, attitude: ArrayLike | float, thrust: float) -> None:
+    def reset(self, position: ArrayLike, velocity: ArrayLike, attitude: ArrayLike, thrust: float) -> None:
         """Start at rest in attitude, at this centroid state and collective thrust.
 
         Parameters
         ----------
         position, velocity : (3,) m, m/s
             World frame.
-        attitude : (4,) or rad
-            Quaternion ``[x, y, z, w]`` (body to world), or a roll angle for ``R_x(roll)``; zero body rates.
+        attitude : (4,)
+            Quaternion ``[x, y, z, w]`` (body to world; :func:`roll_quaternion` for ``R_x(roll)``);
+            zero body rates.
         thrust : N
             Every rotor spins at the speed giving ``thrust / 4`` (clipped to the rotor limits); no wind.
         """
@@ -219,16 +222,15 @@ class RotorPyPlant:
         self._cmd = s[16:].copy()
         self._sdot = None
 
-    def step(self, thrust_cmd: float, attitude_cmd: ArrayLike | float, dt: float, wind: ArrayLike) -> None:
+    def step(self, thrust_cmd: float, attitude_cmd: ArrayLike, dt: float, wind: ArrayLike) -> None:
         """Advance by ``dt`` under RotorPy's ``cmd_ctatt`` control and this wind.
 
         Parameters
         ----------
         thrust_cmd : N
             Collective thrust command (``cmd_thrust``).
-        attitude_cmd : (4,) or rad
-            Attitude command ``cmd_q`` (quaternion ``[x, y, z, w]``), or a roll angle for
-            :func:`roll_quaternion` (pitch 0, yaw 0).
+        attitude_cmd : (4,)
+            Attitude command ``cmd_q`` (quaternion ``[x, y, z, w]``, body to world).
         dt : s
             Step (the rotor command is held over it); 1/600 s or less keeps RK4 accurate.
         wind : (3,) m/s
