@@ -37,7 +37,8 @@ _SURFACE_SNAPSHOTS = 12
 _BESIDE = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0, "fontsize": 7}
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend (:class:`~lodwlib.errors.LodwError` naming the extra if missing)."""
     try:
         import matplotlib
 
@@ -91,7 +92,7 @@ def plot_library(
     heights : m, optional
         Default: three values across the grid.
     """
-    plt = _pyplot()
+    plt = pyplot()
     grid = library.grid
     i_phi = _nearest(grid["inclination"], inclinations, 4)
     i_h = _nearest(grid["height"], heights, 3)
@@ -159,7 +160,7 @@ def plot_plan(result: Any, surface: Any, out: str | os.PathLike[str], limits: An
     """
     if result.trajectory is None:
         raise LodwError(f"nothing to plot: the planner holds ({result.reason})")
-    plt = _pyplot()
+    plt = pyplot()
     traj = result.trajectory
     waypoints = result.waypoints
     frame = "Y-Z plane"
@@ -278,7 +279,7 @@ def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike
     plant : str, optional
         The plant's name (``"sagittal"``, ``"rotorpy"``), shown in the title.
     """
-    plt = _pyplot()
+    plt = pyplot()
     t = np.asarray(log.t)
     q = np.asarray(log.quad)
     s = np.asarray(log.surface)

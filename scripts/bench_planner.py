@@ -42,18 +42,6 @@ INCLINATION = math.radians(70.0)
 NORMAL_JITTER = math.radians(0.5)
 
 
-class CountingLibrary(Library):
-    """The library, counting its lookups (the planner's cache misses)."""
-
-    def __init__(self, data) -> None:
-        super().__init__(data)
-        self.lookups = 0
-
-    def lookup(self, *args, **kwargs):
-        self.lookups += 1
-        return super().lookup(*args, **kwargs)
-
-
 def tilted(n: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
     """``n`` tilted by an angle ~ N(0, sigma) about a random axis perpendicular to it."""
     axis = np.cross(n, rng.normal(size=3))
@@ -160,8 +148,7 @@ def main() -> None:
     # the jitter case: the same approaches (one seed per episode), the surface given by its normal, exact
     # and noisy; the two planners alternate episode by episode so that the machine's load hits both alike
     cases = {"exact normal": 0.0, "0.5 deg jitter": NORMAL_JITTER}
-    libs = {label: CountingLibrary(lib.data) for label in cases}
-    planners = {label: Planner(libs[label], settings=settings) for label in cases}
+    planners = {label: Planner(lib, settings=settings) for label in cases}
     jit: dict[str, list] = {label: [] for label in cases}
     episodes = 0
     while min(len(w) for w in jit.values()) < a.jitter_steps:
@@ -170,8 +157,8 @@ def main() -> None:
         episodes += 1
     for label, warm in jit.items():
         print(f"OW, {label}, random heading: {len(warm)} warm steps in {episodes} episodes: p50 "
-              f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {libs[label].lookups} "
-              f"({libs[label].lookups / episodes:.1f} per episode)")
+              f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {planners[label].cache_misses} "
+              f"({planners[label].cache_misses / episodes:.1f} per episode)")
     a50 = pct(jit["0.5 deg jitter"], 50) / pct(jit["exact normal"], 50)
     a99 = pct(jit["0.5 deg jitter"], 99) / pct(jit["exact normal"], 99)
     print(f"    jitter / exact: p50 ratio {a50:.2f}, p99 ratio {a99:.2f} (goal p99 ratio <= 1.5)")

@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from lookup_counting import CountingLibrary
 
 from lodwlib import GRAVITY, InvalidInputError, Library, ScanSpec, VehicleLimits, _ruckig, terminal_state
 from lodwlib.dynamics import (
@@ -431,18 +432,6 @@ def test_flat_roof_plan(library: Library) -> None:
         if res.status == PlanStatus.PLANNED:
             np.testing.assert_allclose(res.target, terminal_state(*surf.state_at(res.end_time), normal=[0, 0, 1.0]),
                                        atol=1e-9)
-
-
-class CountingLibrary(Library):
-    """The library, counting its lookups (the planner's cache misses); passed in, not patched."""
-
-    def __init__(self, data) -> None:
-        super().__init__(data)
-        self.lookups = 0
-
-    def lookup(self, *args, **kwargs):
-        self.lookups += 1
-        return super().lookup(*args, **kwargs)
 
 
 def test_jittering_normal_hits_the_cache(library: Library) -> None:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from lookup_counting import CountingLibrary
 from scipy.optimize import minimize
 
 from lodwlib import GRAVITY, InvalidInputError, Library, _ruckig, reachable, terminal_state, transition_matrix
@@ -284,18 +285,6 @@ def test_attitude_stage_freezes_the_plan(library: Library) -> None:
     assert after.status == PlanStatus.ATTITUDE_STAGE and "ended" in after.reason
     planner.reset()
     assert planner.step(0.0, x, surf).status == PlanStatus.PLANNED
-
-
-class CountingLibrary(Library):
-    """A library that counts its lookups (the planner's only access to the chains)."""
-
-    def __init__(self, data) -> None:
-        super().__init__(data)
-        self.lookups = 0
-
-    def lookup(self, *args, **kwargs):
-        self.lookups += 1
-        return super().lookup(*args, **kwargs)
 
 
 def test_lookup_is_cached(library: Library) -> None:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ...errors import LodwError
+from ...plotting import pyplot
 from .. import SUCCESS_BOX
 from .runner import MAP_METHODS
 
@@ -34,17 +34,6 @@ FIGURE_FILES = {
 FROZEN_CELL = (70, 3)
 
 
-def _pyplot() -> Any:
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError as exc:
-        raise LodwError("the study's figures need matplotlib: pip install 'lodwlib[plot]'") from exc
-    return plt
-
-
 def _save(plt: Any, fig: Any, path: str) -> str:
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
@@ -61,7 +50,7 @@ def fig_plannercomp(data: Mapping[str, Any], figdir: str) -> tuple[str, str]:
     figdir : path
         Folder of the PNGs.
     """
-    plt = _pyplot()
+    plt = pyplot()
     planners = (("OW (ow+at)", "ow+at", "tab:blue"), ("TE (te+at)", "te+at", "tab:orange"))
     edges = np.asarray(data["edges"], dtype=float)
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 3.6), sharey=True, layout="constrained")
@@ -104,7 +93,7 @@ def fig_ocpcomp(data: Mapping[str, Any], figdir: str) -> str:
         ``R["figure_data"]["ocpcomp"]`` (:func:`~lodwlib.sim.study.runner.ocpcomp_data`).
     figdir : path
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 1, figsize=(9.5, 10.0), sharex=True, layout="constrained")
     ax_f, ax_v, ax_p, ax_r = axes
     styles = (("ow+tr", "-"), ("ow+at", "--"))
@@ -153,7 +142,7 @@ def fig_maps(maps: Mapping[str, Any], figdir: str, plant: str = "sagittal") -> s
     plant : str
         Named in the title.
     """
-    plt = _pyplot()
+    plt = pyplot()
     incl, speeds = list(maps["inclinations"]), list(maps["speeds"])
     fig, axes = plt.subplots(1, len(MAP_METHODS), figsize=(5.2 * len(MAP_METHODS) + 1.0, 4.4), squeeze=False)
     im = None
