@@ -182,6 +182,7 @@ def _doc_query(data, p, v, phi):
     return states, cover, used, lookup, extrapolated, data.candidates[main]
 
 
+@pytest.mark.filterwarnings("ignore::lodwlib.LodwWarning")  # random queries: many clamped or below the ground
 @pytest.mark.parametrize("speed_axis", [False, True])
 def test_doc_lookup_reproduces_query(speed_axis: bool) -> None:
     from lodwlib import Library
