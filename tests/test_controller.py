@@ -1,5 +1,6 @@
 """PerchingController: stages, failsafes, yaw invariance, and a fuzz test of update()."""
 
+import collections
 import math
 
 import numpy as np
@@ -221,52 +222,72 @@ def test_invalid_state_holds_then_aborts(library):
 
 
 def test_update_never_raises_fuzz(library):
-    """>= 10^4 calls with random finite, non-finite and malformed inputs: no exception, no internal error."""
+    """>= 10^4 calls with random finite, non-finite and malformed inputs: no exception, no internal error.
+
+    Each episode is a coherent scene (a car driving away, the vehicle near the follow point and
+    flown ideally by the setpoints) with garbage mixed in (malformed or non-finite states, bad or
+    stale detections, time going backwards, random engage/contact calls), so that every stage is
+    reached, not only ABORT.
+    """
     rng = np.random.default_rng(11)
     ps = PlannerSettings(time_budget=0.002)
     n_calls = 0
+    stages = collections.Counter()
 
     def junk(shape):
         r = rng.uniform()
-        if r < 0.05:
-            return None
-        if r < 0.1:
-            return "x"
-        if r < 0.15:
-            return np.full(shape, math.nan)
         if r < 0.2:
-            return np.full(shape, math.inf)
-        if r < 0.25:
+            return None
+        if r < 0.3:
+            return "x"
+        if r < 0.5:
+            return np.full(shape, rng.choice([math.nan, math.inf, -math.inf]))
+        if r < 0.6:
             return rng.normal(size=(shape + 1,))
-        return rng.normal(size=shape) * rng.choice([0.1, 1.0, 10.0, 1e8])
+        return rng.normal(size=shape) * rng.choice([10.0, 1e8])
 
-    for _ in range(40):
-        ctrl = PerchingController(rng.uniform(0.2, 3.0), library=library, method=rng.choice(
-            ["ow+tr", "ow+at", "te+at", "te+tr"]), planner_settings=ps)
-        t = rng.uniform(-10, 10)
-        p = np.array([0.0, -3.0, 2.2]) + rng.normal(size=3)
-        for _ in range(250):
-            t += rng.choice([1 / 30, 0.0, -0.01, 0.5])
-            good = rng.uniform() < 0.7
-            pos = p + rng.normal(size=3) * 0.1 if good else junk(3)
-            vel = rng.normal(size=3) if good else junk(3)
-            att = LEVEL + rng.normal(size=4) * 0.05 if good else junk(4)
-            if rng.uniform() < 0.5:
-                det = None
-            elif rng.uniform() < 0.8:
-                phi = rng.uniform(0, math.pi / 2)
-                det = Detection(t - rng.uniform(0, 0.1), rng.normal(size=3) + [0, 0, 1.2], canonical_normal(phi))
-            else:
-                det = Detection(t, [math.nan, 0, 0], [0, 0, -1.0])
-            tt = t if rng.uniform() < 0.97 else rng.choice([math.nan, math.inf, "t"])
-            if rng.uniform() < 0.02:
+    while n_calls < 10_000:
+        mass = rng.uniform(0.3, 3.0)
+        ctrl = PerchingController(mass, library=library, method=str(rng.choice(["ow+tr", "ow+at", "te+at", "te+tr"])),
+                                  planner_settings=ps)
+        yaw = rng.uniform(-math.pi, math.pi)
+        R = rz(yaw)
+        speed = rng.uniform(0.0, 3.0)
+        vel = R @ np.array([0.0, speed, 0.0])
+        p0 = np.array([0.0, 0.0, rng.uniform(0.6, 1.8)])
+        normal = R @ canonical_normal(math.radians(rng.uniform(0.0, 90.0)))
+        quad = PointMass(p0 + R @ np.array([0.0, -3.0, 1.0]) + rng.normal(0, 0.3, 3), vel)
+        t, bad = rng.uniform(-10, 10), rng.uniform(0.0, 0.2)
+        engage_at = t + rng.uniform(0.0, 2.0)
+        for _ in range(200):
+            dt = 1 / 30 if rng.uniform() > 0.05 else float(rng.choice([0.0, -0.01, 0.5]))
+            t += dt
+            tt = t if rng.uniform() > bad / 4 else rng.choice([math.nan, math.inf, "t"])
+            pos, vel_q, att = quad.p, quad.v, quad.q
+            if rng.uniform() < bad:
+                pos = junk(3)
+            if rng.uniform() < bad:
+                att = junk(4)
+            det = Detection(t - rng.uniform(0, 0.05), p0 + vel * t + rng.normal(0, 0.02, 3), normal)
+            if rng.uniform() < bad:
+                det = rng.choice([None, Detection(t, [math.nan, 0, 0], [0, 0, -1.0]),
+                                  Detection(t - 5.0, p0, normal), Detection(t, p0 + 50.0, normal)])
+            if t >= engage_at or rng.uniform() < 0.01:
                 ctrl.engage(t)
-            if rng.uniform() < 0.01:
+            if rng.uniform() < 0.003:
                 ctrl.contact(t)
-            sp = ctrl.update(tt, pos, vel, att, det, acceleration=junk(3) if rng.uniform() < 0.3 else None)
+            acc = quad.a if rng.uniform() > bad else junk(3)
+            sp = ctrl.update(tt, pos, vel_q, att, det, acceleration=acc)
             n_calls += 1
+            stages[sp.stage] += 1
             assert not sp.reason.startswith("internal error"), sp.reason
             assert isinstance(sp.stage, Stage)
-            if math.isfinite(sp.thrust):
-                assert 0.0 <= sp.thrust
+            assert math.isfinite(sp.thrust) and sp.thrust >= 0.0
+            assert np.all(np.isfinite(sp.attitude))
+            if sp.stage in (Stage.DONE, Stage.ABORT):
+                break
+            if math.isfinite(sp.time) and dt > 0.0:
+                quad.apply(sp, mass, dt)
     assert n_calls >= 10_000
+    # every stage was exercised
+    assert min(stages[s] for s in Stage) >= 20, stages  # seed 11: 3197 FOLLOW, 5305 APPROACH, 1349 ATTITUDE, 110 DONE, 47 ABORT
