@@ -290,4 +290,5 @@ def test_update_never_raises_fuzz(library):
                 quad.apply(sp, mass, dt)
     assert n_calls >= 10_000
     # every stage was exercised
-    assert min(stages[s] for s in Stage) >= 20, stages  # seed 11: 3197 FOLLOW, 5305 APPROACH, 1349 ATTITUDE, 110 DONE, 47 ABORT
+    # seed 11: 3197 FOLLOW, 5305 APPROACH, 1349 ATTITUDE, 110 DONE, 47 ABORT
+    assert min(stages[s] for s in Stage) >= 20, stages
