@@ -193,7 +193,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     car = (world or CarWorld)(sc, rng)
     quad = make_plant(plant, rng, sc.heading) if isinstance(plant, str) else plant(sc, rng)
     wind = quad.make_wind(sc.wind, -car.direction, car.wind_seed)
-    ctrl = (controller or _default_controller(label))(sc, library, quad, car)
+    ctrl = (controller or _MethodController(label))(sc, library, quad, car)
     m = quad.mass
     phi_s = sc.inclination
     z_s, y_s, u = car.normal, car.tangent, car.direction
@@ -275,10 +275,6 @@ class _MethodController:
 
     def __call__(self, scenario: Scenario, library: Library, plant: Plant, world: CarWorld) -> PerchingController:
         return make_controller(self.method, scenario, library, plant, world)
-
-
-def _default_controller(method: str) -> ControllerFactory:
-    return _MethodController(method)
 
 
 def _impact(rel: np.ndarray, d: float, st: PlantState, car: CarWorld, y_s: np.ndarray, z_s: np.ndarray,
