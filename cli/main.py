@@ -498,7 +498,11 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
     p_s = _bounded(surface_position, "--surface-position", [_POSITION_BOUND])
     v_s = _bounded(surface_velocity, "--surface-velocity", [_SPEED_BOUND])
     _check_output(csv_out, "--csv")
-    surf = SurfacePrediction(0.0, p_s, v_s, phi, normal=n)
+    if n is None:
+        assert phi is not None  # _surface_orientation gives exactly one of the two
+        surf = SurfacePrediction(0.0, p_s, v_s, phi)
+    else:
+        surf = SurfacePrediction(0.0, p_s, v_s, normal=n)
     with _recorded_warnings() as recorded:
         lib = Library.open(library)
         planner = Planner(lib, method=method, settings=PlannerSettings(time_budget=None))
@@ -560,6 +564,7 @@ def plan(library: str | None, method: str, quad_state: tuple[float, ...], inclin
         click.echo(f"lodw: no plan: {res.reason}", err=True)
         return 1
     if csv_out is not None:
+        assert table is not None  # a plan exists here (no plan returned above)
         with _writing(csv_out, "--csv"), atomic_path(csv_out) as tmp:
             np.savetxt(tmp, table, delimiter=",", header=_CSV_HEADER, comments="", fmt="%.9g")
         if not as_json:

@@ -516,7 +516,7 @@ class PerchingController:
         # replan from the measured position and velocity and the planned acceleration (the first
         # plan from the measured one): the command holds the acceleration over a period, so a
         # measured one lags the plan's jerk and replanning from it would never ramp up
-        if self._plan is not None:
+        if self._plan is not None and self._plan.trajectory is not None:
             a0 = self._plan.trajectory.sample(t)[2]
         elif a_meas is not None:
             a0 = a_meas

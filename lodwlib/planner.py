@@ -226,11 +226,11 @@ class SurfacePrediction:
     time: float
     position: np.ndarray
     velocity: np.ndarray
-    inclination: float | None = None
+    inclination: float = None  # type: ignore[assignment]  # None: given by the normal (set from it)
     position_std: np.ndarray | None = None
     velocity_std: np.ndarray | None = None
     _: KW_ONLY
-    normal: np.ndarray | None = None
+    normal: np.ndarray = None  # type: ignore[assignment]  # None: given by the inclination (set from it)
     yaw_rate: float = 0.0
     heading: float = field(init=False)
     #: built from ``inclination`` with ``yaw_rate == 0``: eq. (1) in its canonical (bitwise old) form
@@ -784,7 +784,8 @@ class Planner:
             ks = [k, k - 1] if k > 0 else [0]
         why = "first segment unreachable"
         for k in ks:
-            if chain is not None and not self._links_ok(chain, d, k) and not self._links_replanned_ok(d, waypoints, k):
+            if d is not None and chain is not None and not self._links_ok(chain, d, k) \
+                    and not self._links_replanned_ok(d, waypoints, k):
                 why = "a waypoint link violates the limits after the shift"
                 continue
             duration = T_f - k * T

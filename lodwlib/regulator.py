@@ -291,7 +291,8 @@ class ThrustCommand:
 
 
 class _Surface(Protocol):
-    inclination: float
+    @property
+    def inclination(self) -> float: ...
 
     def state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]: ...
 

@@ -86,7 +86,7 @@ class Trajectory:
 
     __slots__ = ("_axes", "_lists", "_rot", "segment_times", "start_time", "end_time", "yaw")
 
-    def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float], yaw: float = 0.0) -> None:
+    def __init__(self, axes: Sequence[_Axis], segment_times: Sequence[float] | np.ndarray, yaw: float = 0.0) -> None:
         self._axes = tuple(axes)
         self.segment_times = np.asarray(segment_times, dtype=np.float64)
         self.segment_times.flags.writeable = False
