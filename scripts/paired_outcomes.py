@@ -10,7 +10,9 @@ Usage::
 ``compare`` pairs two runs trial by trial (same method, seed and trial count: the same cars,
 noise and wind) and prints both rates with Wilson intervals, the discordant trials (won / lost,
 each with both reasons) and the exact McNemar p-value.  It is how a change to the loop is
-checked against the code before it (run ``run`` on each checkout).
+checked against the code before it: ``run`` once here and once with ``PYTHONPATH`` set to an
+older checkout's root (it uses only ``lodwlib.sim.run_trials``, which both have), then
+``compare`` the two files.
 """
 
 from __future__ import annotations
