@@ -60,7 +60,8 @@ class Scenario(SettingsBase):
     car_acceleration : m/s^2
         The car accelerates from rest to its nominal speed at this rate.
     vel_fluct_y, vel_fluct_z : m/s
-        Half-widths of the uniform velocity offsets drawn afresh every control period.
+        Half-widths of the uniform velocity offsets drawn afresh every control period, along the
+        track (Y at the canonical heading) and vertically.
     detect_noise : m
         Half-width of the uniform detection noise along the track and vertically.
     normal_noise_deg : deg
@@ -68,7 +69,8 @@ class Scenario(SettingsBase):
     kf_accel_std : m/s^2
         White-acceleration process noise of the constant-velocity Kalman filter.
     start_behind, start_above : m
-        Following mode: the quadrotor flies this far behind (-Y) and above the contact point.
+        Following mode: the quadrotor flies this far behind (against the direction of travel) and
+        above the contact point.
     start_speed_fraction : -
         The manoeuvre starts when the car's speed first reaches this fraction of the nominal
         speed (at once when ``|speed| < slow_speed``).
@@ -80,7 +82,7 @@ class Scenario(SettingsBase):
     timeout : s
         After the start of the manoeuvre.
     wind : m/s
-        Mean wind speed (a headwind, along -Y) with gusts; 0 for none.
+        Mean wind speed (a headwind, against the direction of travel) with gusts; 0 for none.
     tracking_kp, tracking_kd : 1/s^2, 1/s
         Position-velocity tracking gains (feedback plus the planned acceleration).
     disturbance_time_constant : s
