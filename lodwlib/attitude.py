@@ -23,6 +23,7 @@ __all__ = [
     "body_rate_feedforward",
     "matrix_to_quaternion",
     "quaternion_to_matrix",
+    "tilt_in_plane",
     "yaw_of",
 ]
 
@@ -71,6 +72,12 @@ def body_axis(q: np.ndarray) -> np.ndarray:
     x, y, z, w = (float(c) for c in q)
     n2 = x * x + y * y + z * z + w * w
     return np.array([2.0 * (x * z + y * w) / n2, 2.0 * (y * z - x * w) / n2, 1.0 - 2.0 * (x * x + y * y) / n2])
+
+
+def tilt_in_plane(b3: np.ndarray, direction: np.ndarray) -> float:
+    """Angle (rad) of a thrust axis ``b3`` in the vertical plane along the horizontal unit ``direction``:
+    ``atan2(-b3 . u, b3_z)`` (the paper's roll ``phi`` for ``u = +Y``, ``b3 = (0, -sin phi, cos phi)``)."""
+    return math.atan2(-float(b3[0] * direction[0] + b3[1] * direction[1]), float(b3[2]))
 
 
 def yaw_of(q: np.ndarray) -> float:

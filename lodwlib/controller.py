@@ -50,7 +50,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._validation import as_finite_float, as_positive_float
-from .attitude import attitude_from_thrust, body_axis, body_rate_feedforward, yaw_of
+from .attitude import attitude_from_thrust, body_axis, body_rate_feedforward, tilt_in_plane, yaw_of
 from .config import SettingsBase, VehicleLimits
 from .constants import GRAVITY
 from .dynamics import heading_rotation, yaw_matrix
@@ -74,6 +74,7 @@ QUATERNION_NORM_TOL: float = 0.1
 #: Bound on each position (m) / velocity (m/s) component a state may have.
 MAX_STATE_POSITION: float = 1e6
 MAX_STATE_SPEED: float = 1e3
+_EY = np.array([0.0, 1.0, 0.0])
 
 
 class Stage(enum.StrEnum):
@@ -573,7 +574,7 @@ class PerchingController:
             plan = dataclasses.replace(plan, trajectory=traj)
         else:
             b3 = body_axis(q)
-        roll = math.atan2(-float(b3[1]), float(b3[2]))
+        roll = tilt_in_plane(b3, _EY)  # the paper's roll: the plan's heading frame has the track along +y
         a0 = traj.sample(t)[2]
         return self.regulator.command(t, np.concatenate([p, v, a0]), roll, None, plan, surface,
                                       disturbance=disturbance if self.settings.regulator_disturbance else None)

@@ -33,14 +33,20 @@ class TimedController:
 
     inner: Any
     times: dict = field(default_factory=lambda: collections.defaultdict(list))
+    #: APPROACH steps with a plan: (time ms, the step looked a chain up, the approach's first plan, ruckig calls)
+    steps: list = field(default_factory=list)
 
     def engage(self, t: float) -> None:
         self.inner.engage(t)
 
     def update(self, *args: Any, **kwargs: Any) -> Any:
+        misses, first = self.inner.planner.cache_misses, self.inner.plan is None
         t0 = time.perf_counter()
         sp = self.inner.update(*args, **kwargs)
-        self.times[str(sp.stage)].append(time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        self.times[str(sp.stage)].append(dt)
+        if sp.plan is not None and str(sp.stage) == "approach":
+            self.steps.append((dt * 1e3, self.inner.planner.cache_misses > misses, first, sp.plan.ruckig_calls))
         return sp
 
 
@@ -83,6 +89,17 @@ def main() -> None:
             arr = np.array(by_stage[stage]) * 1e3
             print(f"    {stage:9s} n={arr.size:5d}  p50 {np.percentile(arr, 50):.3f} ms  "
                   f"p99 {np.percentile(arr, 99):.3f} ms")
+        steps = [s for c in factory.made for s in c.steps]
+        ms = np.array([s[0] for s in steps])
+        looked = np.array([s[1] for s in steps])
+        cold = np.array([s[2] for s in steps])
+        calls = np.array([s[3] for s in steps])
+        warm_hit = ~looked & ~cold
+        print(f"    approach steps: {looked.sum()} of {ms.size} looked a chain up ({looked.sum() / n:.1f} per trial), "
+              f"p50 {np.percentile(ms[looked], 50) if looked.any() else float('nan'):.3f} ms; "
+              f"first (cold) plans p50 {np.percentile(ms[cold], 50):.3f} ms with {np.median(calls[cold]):.0f} ruckig "
+              f"calls; the rest p50 {np.percentile(ms[warm_hit], 50):.3f} ms, p99 "
+              f"{np.percentile(ms[warm_hit], 99):.3f} ms")
 
 
 if __name__ == "__main__":

@@ -22,13 +22,15 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from .._validation import as_finite_float, as_positive_float
-from ..attitude import body_axis
+from ..attitude import body_axis, tilt_in_plane
 from ..config import SettingsBase
 from ..constants import GRAVITY
 from ..dynamics import heading_rotation
 from .world import sinusoid_wind
 
 __all__ = ["Plant", "PlantState", "SagittalParams", "SagittalPlant", "roll_heading_quaternion"]
+
+_EY = np.array([0.0, 1.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -67,8 +69,7 @@ class PlantState:
     @property
     def roll(self) -> float:
         """Angle of the thrust axis in the world Y-Z plane, ``atan2(-b3_y, b3_z)`` (rad; the paper's roll)."""
-        b3 = self.body_axis
-        return math.atan2(-float(b3[1]), float(b3[2]))
+        return tilt_in_plane(self.body_axis, _EY)
 
     @property
     def roll_rate(self) -> float:
@@ -78,8 +79,7 @@ class PlantState:
     def plane_angle(self, direction: np.ndarray) -> float:
         """Angle of the thrust axis in the vertical plane along the horizontal unit ``direction``:
         ``atan2(-b3 . u, b3_z)`` (rad; the roll of the paper's model in the heading frame)."""
-        b3 = self.body_axis
-        return math.atan2(-float(b3[0] * direction[0] + b3[1] * direction[1]), float(b3[2]))
+        return tilt_in_plane(self.body_axis, direction)
 
 
 class Plant(Protocol):
@@ -197,9 +197,7 @@ class SagittalPlant:
         self._wind = (0.0, 0.0)
 
     def _angle(self, attitude: np.ndarray) -> float:
-        b3 = body_axis(attitude)
-        u = self._u
-        return math.atan2(-float(b3[0] * u[0] + b3[1] * u[1]), float(b3[2]))
+        return tilt_in_plane(body_axis(attitude), self._u)
 
     def _rhs(self, x: list[float], f_cmd: float, phi_cmd: float, wy: float, wz: float) -> list[float]:
         p = self.params

@@ -12,14 +12,16 @@ from typing import ClassVar
 
 from .._validation import as_finite_float, as_positive_float
 from ..config import SettingsBase
+from ..controller import CONTROLLER_ALIASES, CONTROLLER_METHODS
 from ..errors import InvalidInputError
 
 __all__ = ["METHODS", "METHOD_ALIASES", "PLANTS", "SUCCESS_BOX", "Scenario", "resolve_method"]
 
-#: Methods: planner + thrust stage.  ``oracle`` is OW+TR told the true current surface state.
-METHODS = ("ow+tr", "ow+at", "te+at", "te+tr", "oracle")
-#: The paper's labels.
-METHOD_ALIASES = {"ow": "ow+at", "te": "te+at"}
+#: Methods: the controller's (planner + thrust stage), and ``oracle``: OW+TR told the true current
+#: surface state.
+METHODS = (*CONTROLLER_METHODS, "oracle")
+#: The paper's labels (the controller's).
+METHOD_ALIASES = CONTROLLER_ALIASES
 #: Plants the simulation can drive.
 PLANTS = ("sagittal", "rotorpy")
 #: Success at impact, as the paper (Section V): contact point along ``Y_s`` (m), tangential and

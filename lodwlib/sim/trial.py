@@ -213,8 +213,8 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     statuses: dict[str, int] = {}
     st0 = quad.state()
     prev_d = float((st0.position - contact_offset * st0.body_axis - car.position) @ z_s)
-    to_local = heading_rotation(sc.heading).T
-    local = to_local if sc.heading != CANONICAL_HEADING else None
+    # the log's heading frame (None: the world itself, at the canonical heading)
+    local = heading_rotation(sc.heading).T if sc.heading != CANONICAL_HEADING else None
     while True:
         st = quad.state()
         meas = sensors(st, t)
