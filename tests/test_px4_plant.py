@@ -273,6 +273,19 @@ def test_estimate_is_drawn_within_its_error_from_the_plants_generator():
     assert rng.bit_generator.state == before  # spawned: the trial's own stream is not advanced
 
 
+
+def test_measured_lag_does_not_depend_on_the_trials_draw():
+    """The attitude lead is measured on the nominal vehicle, not on the first trial's hover-thrust draw."""
+    from lodwlib.sim.response import step_delay
+    from lodwlib.sim.trial import plant_attitude_lag
+
+    low, high = Px4Plant(hover_thrust_bias=-0.09), Px4Plant(hover_thrust_bias=0.09, mode="attitude")
+    assert low.nominal().hover_thrust_estimate == low.hover_thrust
+    lag_low, lag_high = step_delay(low.nominal()), step_delay(high.nominal())
+    assert lag_low == lag_high
+    assert step_delay(low) != step_delay(high)  # the draw itself does change the response a little
+    assert plant_attitude_lag(high) == lag_low
+
 @pytest.mark.parametrize("fac, exponent", [(1.0, 1.0), (0.0, 2.0)])
 def test_thrust_model_factor(fac, exponent):
     """THR_MDL_FAC = 1 linearises an ESC that sets the rotor speed; 0 leaves thrust quadratic in the signal."""

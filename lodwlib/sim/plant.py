@@ -182,6 +182,11 @@ class SagittalPlant:
         self._x = [0.0] * 7
         self._wind = (0.0, 0.0)
 
+    def nominal(self) -> SagittalPlant:
+        """A fresh plant of the same parameters at the canonical heading (its roll is about body x only
+        there): what a plant's measured response is taken on (:func:`~lodwlib.sim.trial.plant_attitude_lag`)."""
+        return SagittalPlant(self.params)
+
     @property
     def thrust_time_constant(self) -> float:
         """The motor lag (s): a vehicle parameter a controller may model."""

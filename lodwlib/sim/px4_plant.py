@@ -744,6 +744,7 @@ class Px4Plant:
         self.airframe = vehicle if vehicle is not None else Px4Vehicle()
         self.px4 = params if params is not None else Px4Params()
         self.mode = mode
+        self.aero = bool(aero)
         self.params = self.airframe.quad_params()
         self.vehicle = Multirotor(copy.deepcopy(self.params), control_abstraction="cmd_motor_speeds",
                                   aero=bool(aero), enable_ground=False)
@@ -776,6 +777,12 @@ class Px4Plant:
     def thrust_time_constant(self) -> float:
         """The rotor time constant ``tau_m`` (s): a vehicle parameter a controller may model."""
         return self.airframe.rotor_time_constant
+
+    def nominal(self) -> Px4Plant:
+        """A fresh plant of the same vehicle, PX4 parameters, mode and aero, without drawn errors (an exact
+        hover-thrust estimate): what a plant's measured response is taken on
+        (:func:`~lodwlib.sim.trial.plant_attitude_lag`)."""
+        return Px4Plant(self.airframe, self.px4, mode=self.mode, hover_thrust_bias=0.0, aero=self.aero)
 
     def make_wind(self, mean: float, direction: ArrayLike, seed: int) -> Callable[[float], np.ndarray]:
         """RotorPy's wind models (:func:`~lodwlib.sim.rotorpy_plant.rotorpy_wind`)."""

@@ -213,6 +213,7 @@ class RotorPyPlant:
         self._Multirotor = Multirotor
         self.params = params
         self.integrator = integrator
+        self.aero = bool(aero)
         self.vehicle = Multirotor(params, control_abstraction="cmd_ctatt", aero=bool(aero), enable_ground=False)
         if self.vehicle.num_rotors != 4:
             raise InvalidInputError(f"RotorPyPlant needs a quadrotor, got {self.vehicle.num_rotors} rotors")
@@ -230,6 +231,11 @@ class RotorPyPlant:
         self.reset(np.zeros(3), np.zeros(3), roll_quaternion(0.0), self.mass * GRAVITY)
 
     # -- the Plant interface -------------------------------------------------------------------------------------
+    def nominal(self) -> RotorPyPlant:
+        """A fresh plant of the same vehicle, aero and integrator, its rotor noise (if any) seeded 0: what a
+        plant's measured response is taken on (:func:`~lodwlib.sim.trial.plant_attitude_lag`)."""
+        return RotorPyPlant(self.params, aero=self.aero, integrator=self.integrator, seed=0)
+
     @property
     def thrust_time_constant(self) -> float:
         """RotorPy's rotor time constant ``tau_m`` (s): a vehicle parameter a controller may model."""

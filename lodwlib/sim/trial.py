@@ -187,16 +187,19 @@ def plant_attitude_lag(plant: Plant) -> float:
     loop): on the px4 plant the ramp lag as the lead flew far worse on development trials (issue 12's
     notes); ``scripts/bench_px4_plant.py`` prints both for each plant.
 
-    Cached per process by the plant's type and parameters (``repr`` of its ``params``, and of a PX4
-    plant's airframe, PX4 parameters and mode), so a study measures each vehicle once.  A sagittal
-    plant is measured at the canonical heading (its roll is about body x only there).
+    Measured on the plant's ``nominal()`` copy if it has one (the vehicle without the trial's drawn
+    errors: a PX4 plant's hover-thrust estimate exact, a sagittal plant at the canonical heading, where
+    its roll is about body x only), else on a deep copy; so it does not depend on which trial a process
+    ran first.  Cached per process by the plant's type and parameters (``repr`` of its ``params``, and
+    of a PX4 plant's airframe, PX4 parameters and mode), so a study measures each vehicle once.
     """
-    key = "|".join(repr(getattr(plant, name, None)) for name in ("params", "airframe", "px4", "mode"))
+    key = "|".join(repr(getattr(plant, name, None)) for name in ("params", "airframe", "px4", "mode", "aero"))
     key = type(plant).__name__ + key
     if key not in _LAGS:
         from .response import step_delay
 
-        probe = SagittalPlant(plant.params) if isinstance(plant, SagittalPlant) else copy.deepcopy(plant)
+        nominal = getattr(plant, "nominal", None)
+        probe = nominal() if callable(nominal) else copy.deepcopy(plant)
         lag = step_delay(probe)
         if not math.isfinite(lag) or lag < 0.0:
             raise InvalidInputError(f"cannot measure the attitude delay of {type(plant).__name__} (got {lag}); "
