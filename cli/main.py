@@ -630,6 +630,8 @@ def _sim_option(name: str, help_text: str, **kw: Any) -> Any:
 @_sim_option("hover_thrust_error", "Half-width of the px4 plant's relative hover-thrust estimate error.")
 @_sim_option("trajectory_family", "Planner trajectories: ruckig or polynomial (minimum-jerk quintics).",
              type=click.Choice(["ruckig", "polynomial"]))
+@_sim_option("offboard_mode", "The px4 plant's offboard mode: attitude (quaternion + thrust) or rate (body rates + "
+             "thrust, the controller closing the attitude loop).", type=click.Choice(["attitude", "rate"]))
 @click.option("--state-noise", type=click.FloatRange(min=0.0), default=None, show_default="1",
               help="Scale of the state estimate's noise (1: 2 cm, 5 cm/s, 1 deg, 0.2 m/s^2; 0: exact).")
 @click.option("--latency", type=click.FloatRange(min=0.0), default=None, show_default="1",

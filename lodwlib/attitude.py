@@ -18,9 +18,11 @@ import math
 import numpy as np
 
 __all__ = [
+    "attitude_error",
     "attitude_from_thrust",
     "body_axis",
     "body_rate_feedforward",
+    "integrate_attitude",
     "matrix_to_quaternion",
     "quaternion_to_matrix",
     "tilt_in_plane",
@@ -133,3 +135,41 @@ def body_rate_feedforward(R: np.ndarray, thrust_accel: np.ndarray, jerk: np.ndar
     j = np.asarray(jerk, dtype=np.float64)
     db3 = (j - float(j @ b3) * b3) / n
     return R.T @ np.cross(b3, db3)
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of ``[x, y, z, w]`` quaternions."""
+    ax, ay, az, aw = (float(c) for c in a)
+    bx, by, bz, bw = (float(c) for c in b)
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
+def integrate_attitude(q: np.ndarray, body_rate: np.ndarray, h: float) -> np.ndarray:
+    """The attitude ``[x, y, z, w]`` after turning at the constant body rate ``body_rate`` (rad/s, FLU) for ``h`` s.
+
+    ``q exp(h w / 2)``: exact for a constant body rate; normalised.
+    """
+    w = np.asarray(body_rate, dtype=np.float64) * float(h)
+    angle = math.sqrt(float(w @ w))
+    if angle < 1e-12:
+        return np.asarray(q, dtype=np.float64) / math.sqrt(float(np.dot(q, q)))
+    axis = w / angle
+    dq = np.concatenate([axis * math.sin(0.5 * angle), [math.cos(0.5 * angle)]])
+    out = _qmul(np.asarray(q, dtype=np.float64), dq)
+    return out / math.sqrt(float(out @ out))
+
+
+def attitude_error(q: np.ndarray, q_desired: np.ndarray) -> np.ndarray:
+    """The rotation (rad, body FLU axes of ``q``) from ``q`` to ``q_desired``: ``2 vec(q^-1 q_d)`` (shortest way).
+
+    Its norm is ``2 sin(angle / 2)``: the rotation angle for small errors, at most 2 (for a half turn);
+    a body-rate command ``k`` times it is the attitude law of PX4's multicopter attitude controller
+    (without its yaw weighting).
+    """
+    qc = np.asarray(q, dtype=np.float64)
+    inv = np.array([-qc[0], -qc[1], -qc[2], qc[3]]) / float(qc @ qc)
+    e = _qmul(inv, np.asarray(q_desired, dtype=np.float64))
+    return 2.0 * e[:3] if e[3] >= 0.0 else -2.0 * e[:3]

@@ -55,7 +55,16 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._validation import as_finite_float, as_positive_float
-from .attitude import attitude_from_thrust, body_axis, body_rate_feedforward, tilt_in_plane, yaw_of
+from .attitude import (
+    attitude_error,
+    attitude_from_thrust,
+    body_axis,
+    body_rate_feedforward,
+    integrate_attitude,
+    quaternion_to_matrix,
+    tilt_in_plane,
+    yaw_of,
+)
 from .config import SettingsBase, VehicleLimits
 from .constants import GRAVITY
 from .dynamics import heading_rotation, yaw_matrix
@@ -66,8 +75,8 @@ from .observer import GRAVITY_UP, DisturbanceObserver
 from .planner import Planner, PlannerSettings, PlanResult, PlanStatus, SurfacePrediction
 from .regulator import RegulatorStatus, ThrustCommand, ThrustRegulator
 
-__all__ = ["CONTROLLER_METHODS", "ControllerSettings", "PLANNER_METHODS", "PerchingController", "Setpoint", "Stage",
-           "THRUST_STAGES", "split_method"]
+__all__ = ["CONTROLLER_METHODS", "ControllerSettings", "OUTPUTS", "PLANNER_METHODS", "PerchingController", "Setpoint",
+           "Stage", "THRUST_STAGES", "split_method"]
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +91,8 @@ THRUST_STAGES = ("tr", "tr-paper", "at", "at+d")
 CONTROLLER_METHODS = ("ow+tr", "ow+at", "te+at", "te+tr", "ow+tr-paper", "ow+at+d", "te+tr-paper", "te+at+d")
 #: The paper's short labels.
 CONTROLLER_ALIASES = {"ow": "ow+at", "te": "te+at"}
+#: What the flight stack flies (:attr:`ControllerSettings.output`).
+OUTPUTS = ("attitude", "rate")
 #: A quaternion whose norm is further than this from 1 is an invalid attitude.
 QUATERNION_NORM_TOL: float = 0.1
 #: A setpoint counts as acting at a measurement up to this much after it (s): clock rounding.
@@ -155,6 +166,16 @@ class ControllerSettings(SettingsBase):
         with the measured acceleration and plans, tracks and regulates for that time
         (:meth:`PerchingController.update`); the observer pairs each measurement with the
         thrust command that was acting when it was taken.
+    output : {"attitude", "rate"}
+        What the flight stack flies.  ``"attitude"`` (PX4's offboard attitude mode): the setpoint's
+        ``attitude`` and ``thrust``; its ``body_rate`` is the plan's feed-forward (informational: PX4
+        drops roll and pitch rates there).  ``"rate"`` (offboard rate mode, the attitude ignored):
+        ``body_rate`` is the plan's feed-forward plus ``attitude_gain`` times the attitude error
+        (:func:`~lodwlib.attitude.attitude_error`) from the measured attitude, predicted to the time
+        the setpoint acts with the measured body rate, to the setpoint's ``attitude``: the attitude
+        loop the flight stack no longer runs, closed here at the control rate.
+    attitude_gain : 1/s
+        The rate mode's attitude gain (default PX4's ``MC_ROLL_P``).
     """
 
     follow_behind: float = 3.0
@@ -175,6 +196,8 @@ class ControllerSettings(SettingsBase):
     yaw_mode: str = "hold"
     state_latency: float = 0.0
     actuation_delay: float = 0.0
+    output: str = "attitude"
+    attitude_gain: float = 6.5
 
     _table: ClassVar[str] = "controller"
 
@@ -184,13 +207,16 @@ class ControllerSettings(SettingsBase):
         s(self, "follow_above", as_finite_float(self.follow_above, "follow_above", -10.0, 100.0))
         for name, hi in (("follow_max_speed", 100.0), ("follow_max_accel", 100.0), ("tracking_kp", 1e4),
                          ("tracking_kd", 1e3), ("disturbance_time_constant", 10.0), ("regulation_bound", 1.0),
-                         ("contact_accel", 1e3), ("stale_after", 100.0), ("no_plan_timeout", 100.0)):
+                         ("contact_accel", 1e3), ("stale_after", 100.0), ("no_plan_timeout", 100.0),
+                         ("attitude_gain", 1e3)):
             s(self, name, as_positive_float(getattr(self, name), name, hi))
         for name, hi in (("attitude_lead", 1.0), ("thrust_time_constant", 1.0), ("contact_grace", 10.0),
                          ("abort_climb_accel", 10.0), ("state_latency", 1.0), ("actuation_delay", 1.0)):
             s(self, name, as_finite_float(getattr(self, name), name, 0.0, hi))
         if self.yaw_mode not in ("hold", "face"):
             raise InvalidInputError(f"yaw_mode must be 'hold' or 'face', got {self.yaw_mode!r}")
+        if self.output not in OUTPUTS:
+            raise InvalidInputError(f"output must be one of {OUTPUTS}, got {self.output!r}")
 
 
 @dataclass(frozen=True)
@@ -206,8 +232,9 @@ class Setpoint:
     attitude : (4,)
         Quaternion ``[x, y, z, w]``, body (FLU) to world (ENU).
     body_rate : (3,) rad/s
-        Feed-forward body rates (body FLU axes) of the plan's turning thrust axis (0 outside
-        the approach and attitude stages).
+        Body rates (body FLU axes): with ``output="attitude"`` the feed-forward of the plan's
+        turning thrust axis (0 outside the approach and attitude stages); with ``output="rate"``
+        the rate command (the feed-forward plus the attitude feedback).
     stage : Stage
     plan : PlanResult or None
         This cycle's planner result (``None`` when the planner did not run).
@@ -359,6 +386,7 @@ class PerchingController:
         #: setpoints not yet acting at the last measurement: (acting from, thrust, acceleration)
         self._pending: collections.deque[tuple[float, float, np.ndarray]] = collections.deque(maxlen=PENDING_MAX)
         self._acting_accel: np.ndarray | None = None  # the commanded acceleration acting at the last measurement
+        self._q_acting: np.ndarray | None = None  # rate output: the attitude predicted to when the setpoint acts
 
     @property
     def plan(self) -> PlanResult | None:
@@ -409,7 +437,7 @@ class PerchingController:
             Never raises.
         """
         try:
-            sp = self._update(t, position, velocity, attitude, detection, acceleration)
+            sp = self._update(t, position, velocity, attitude, detection, acceleration, body_rate)
         except Exception as exc:
             if self.strict:
                 raise
@@ -430,7 +458,7 @@ class PerchingController:
         return self._last.time if self._last is not None else math.nan
 
     def _update(self, t: Any, position: Any, velocity: Any, attitude: Any, detection: Any,
-                acceleration: Any) -> Setpoint:
+                acceleration: Any, body_rate: Any = None) -> Setpoint:
         try:
             t = float(t)
         except (TypeError, ValueError):
@@ -453,6 +481,7 @@ class PerchingController:
         self._last_valid_state = t  # on the caller's clock, as _invalid_state compares
         t_meas = t - st.state_latency  # when the state was measured
         t = t + st.actuation_delay  # when this cycle's setpoint acts: the controller's time from here on
+        self._q_acting = q  # rate output's attitude (predicted below)
         if self.stage == Stage.ABORT:
             return self._abort(t, self.reason, q)
         if math.isnan(self._yaw):
@@ -478,6 +507,10 @@ class PerchingController:
                 self._acting_accel + disturbance if self._acting_accel is not None else np.zeros(3))
             p = p + horizon * v + (0.5 * horizon * horizon) * acc
             v = v + horizon * acc
+        if st.output == "rate" and horizon > 0.0 and body_rate is not None:  # the attitude the rate command acts from
+            w = _vector(body_rate, 1e3)
+            if w is not None:
+                self._q_acting = integrate_attitude(q, w, horizon)
         if self.stage == Stage.DONE:
             return self._done(t, q, self.reason)
 
@@ -533,6 +566,10 @@ class PerchingController:
         f = min(max(f, 0.0), self.max_thrust)
         q, R = attitude_from_thrust(c, self._yaw if yaw is None else yaw)
         rate = body_rate_feedforward(R, c, jerk) if jerk is not None else np.zeros(3)
+        if self.settings.output == "rate" and self._q_acting is not None:
+            # the feed-forward (desired body axes) in the acting body axes, plus the attitude feedback
+            R_act = quaternion_to_matrix(self._q_acting)
+            rate = R_act.T @ (R @ rate) + self.settings.attitude_gain * attitude_error(self._q_acting, q)
         accel = f / self.mass * R[:, 2] - GRAVITY_UP
         self.reason = reason
         return Setpoint(time=t, thrust=float(f), attitude=q, body_rate=rate, stage=stage, plan=plan,

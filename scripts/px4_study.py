@@ -11,6 +11,11 @@ interval and the failure reasons) and the family of paired tests, Holm-corrected
 Tune on seeds below 1000 (``--seed 0``), report on fresh ones (``--seed 1000000``)::
 
     python scripts/px4_study.py --trials 100 --seed 1000000 --jobs 2 [--wind 2] [--json FILE]
+        [--offboard-mode rate] [--config FILE.toml]
+
+``--config`` takes a ``lodw sim --config`` file (its scenario, and the px4 plant's vehicle and PX4
+parameters: a plant ablation such as a faster attitude loop); ``--wind`` and ``--offboard-mode``
+override its scenario.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import sys
 import time
 
 from lodwlib.sim import Scenario, outcomes, run_trials, summarize
+from lodwlib.sim.simconfig import SimConfig, load_sim_config
 from lodwlib.sim.stats import holm, mcnemar, noninferiority
 
 METHODS = ("ow+tr", "ow+at", "te+at", "ow+tr-paper", "ow+at+d")
@@ -41,15 +47,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="loky", choices=("loky", "dask"))
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--json", dest="json_out", default=None)
+    ap.add_argument("--offboard-mode", default=None, choices=("attitude", "rate"))
+    ap.add_argument("--config", default=None, help="a lodw sim --config TOML file")
     args = ap.parse_args(argv)
-    sc = Scenario(wind=args.wind)
+    changes = {"wind": args.wind, **({"offboard_mode": args.offboard_mode} if args.offboard_mode else {})}
+    cfg = load_sim_config(args.config, **changes) if args.config else SimConfig(Scenario(**changes))
+    sc = cfg.scenario
+    plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     methods = args.methods.split(",")
     t0 = time.perf_counter()
-    results = {m: run_trials(m, sc, trials=args.trials, seed=args.seed, jobs=args.jobs, plant=args.plant,
+    results = {m: run_trials(m, sc, trials=args.trials, seed=args.seed, jobs=args.jobs, plant=plant,
                              backend=args.backend, scheduler=args.scheduler) for m in methods}
     wall = time.perf_counter() - t0
     kind = "development" if args.seed < 1000 else "fresh (reported)"
-    print(f"## {args.plant} plant, Scenario(wind={args.wind:g}), {args.trials} paired trials, seed {args.seed} "
+    extra = f", offboard {sc.offboard_mode}" + (f", config {args.config}" if args.config else "")
+    print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs\n")
     print("| method | successes | rate | Wilson 95 % | failures |")
     print("|---|---|---|---|---|")
@@ -77,9 +89,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['p_holm']:.3g} |")
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump({"plant": args.plant, "seed": args.seed, "trials": args.trials, "wind": args.wind,
-                       "wall_s": wall, "summaries": summaries, "tests": rows, "scenario": sc.to_dict()}, fh,
-                      indent=1)
+            json.dump({"plant": args.plant, "config": args.config, "seed": args.seed, "trials": args.trials,
+                       "wind": args.wind, "wall_s": wall, "summaries": summaries, "tests": rows,
+                       "scenario": sc.to_dict()}, fh, indent=1)
     return 0
 
 

@@ -7,9 +7,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lodwlib.attitude import (
+    attitude_error,
     attitude_from_thrust,
     body_axis,
     body_rate_feedforward,
+    integrate_attitude,
     matrix_to_quaternion,
     quaternion_to_matrix,
     yaw_of,
@@ -28,6 +30,29 @@ def test_quaternions_agree_with_scipy():
         back = matrix_to_quaternion(R)
         assert back[3] >= 0.0
         np.testing.assert_allclose(Rotation.from_quat(back).as_matrix(), R, atol=1e-12)
+
+
+def test_integrate_attitude_and_attitude_error_against_scipy():
+    """A constant body rate w for h turns q into q Exp(w h) (scipy's rotation vector, body frame); the error from
+    q to that attitude is 2 sin(|w h| / 2) along the axis, in q's body axes, and the shortest way round."""
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        q = Rotation.random(random_state=rng).as_quat()
+        w, h = rng.normal(0.0, 5.0, 3), rng.uniform(0.0, 0.3)
+        expected = Rotation.from_quat(q) * Rotation.from_rotvec(w * h)
+        got = integrate_attitude(q, w, h)
+        np.testing.assert_allclose(quaternion_to_matrix(got), expected.as_matrix(), atol=1e-9)
+        rv = Rotation.from_quat(q).inv() * Rotation.from_quat(got)
+        vec = rv.as_rotvec()
+        angle = np.linalg.norm(vec)
+        e = attitude_error(q, got)
+        np.testing.assert_allclose(e, 2.0 * math.sin(0.5 * angle) * vec / max(angle, 1e-300), atol=1e-9)
+        np.testing.assert_allclose(attitude_error(q, -got), e, atol=1e-12)  # the sign of q_d is no matter
+    # a roll step of 0.2 rad from level: error 2 sin(0.1) about body x
+    level = np.array([0.0, 0.0, 0.0, 1.0])
+    roll = Rotation.from_euler("x", 0.2).as_quat()
+    np.testing.assert_allclose(attitude_error(level, roll), [2.0 * math.sin(0.1), 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(integrate_attitude(level, np.zeros(3), 0.1), level)
 
 
 def test_attitude_from_thrust_axis_and_yaw():

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from lodwlib import Detection, InvalidInputError, Library, PerchingController, Stage
-from lodwlib.attitude import attitude_from_thrust, body_axis, quaternion_to_matrix
+from lodwlib.attitude import (
+    attitude_error,
+    attitude_from_thrust,
+    body_axis,
+    integrate_attitude,
+    quaternion_to_matrix,
+)
 from lodwlib.constants import GRAVITY
 from lodwlib.controller import ControllerSettings
 from lodwlib.planner import PlannerSettings
@@ -430,3 +436,38 @@ def test_delays_predict_the_state_to_the_acting_time(library):
         thrusts.append(s1.thrust)
         p, v = p + v / 30 + rng.normal(0.0, 0.01, 3), v + rng.normal(0.0, 0.05, 3)
     assert obs2.commands == thrusts[:-1]  # without delays: the previous setpoint's
+
+
+def test_rate_output_is_the_feed_forward_plus_attitude_feedback(library):
+    """With ``output="rate"`` the setpoint's body rate is the attitude output's feed-forward, turned into the acting
+    body axes, plus ``attitude_gain`` times the error from the measured attitude predicted over L + D with the
+    measured body rate to the setpoint's attitude; thrust and attitude are the attitude output's, every stage."""
+    L, D, K = 0.02, 1.0 / 30.0, 9.0
+    common = dict(state_latency=L, actuation_delay=D, attitude_gain=K)
+    att = PerchingController(1.0, library=library, settings=ControllerSettings(**common))
+    rate = PerchingController(1.0, library=library, settings=ControllerSettings(output="rate", **common))
+    rng = np.random.default_rng(4)
+    quad = PointMass([0.0, -3.0, 2.2], [0.0, 3.0, 0.0])
+    stages = set()
+    for k in range(120):
+        t = k / 30
+        if k == 15:
+            att.engage(t), rate.engage(t)
+        q = integrate_attitude(LEVEL, rng.normal(0.0, 1.0, 3), 0.2)  # a tilted measured attitude
+        w = rng.normal(0.0, 2.0, 3)
+        dets = [Detection(t, [0.0, 3.0 * t, 1.2], canonical_normal()) for _ in range(2)]
+        sa = att.update(t, quad.p, quad.v, q, dets[0], body_rate=w, acceleration=quad.a)
+        sr = rate.update(t, quad.p, quad.v, q, dets[1], body_rate=w, acceleration=quad.a)
+        assert sa.stage == sr.stage and sa.thrust == sr.thrust
+        np.testing.assert_array_equal(sa.attitude, sr.attitude)
+        q_act = integrate_attitude(q, w, L + D)
+        R_act, R_d = quaternion_to_matrix(q_act), quaternion_to_matrix(sa.attitude)
+        expected = R_act.T @ R_d @ sa.body_rate + K * attitude_error(q_act, sa.attitude)
+        np.testing.assert_allclose(sr.body_rate, expected, atol=1e-9)
+        stages.add(sa.stage)
+        if sa.stage in (Stage.DONE, Stage.ABORT):
+            break
+        quad.apply(sa, 1.0, 1.0 / 30.0)
+    assert {Stage.FOLLOW, Stage.APPROACH, Stage.ATTITUDE} <= stages
+    with pytest.raises(InvalidInputError, match="output"):
+        ControllerSettings(output="thrust")

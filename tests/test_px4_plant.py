@@ -408,3 +408,21 @@ def test_closed_loop_trials_complete():
         assert r.impact is None or all(math.isfinite(v) for v in r.impact.values())
     print(f"px4 closed loop, ow+tr, seed 0, trials 0-2: {sum(r.success for r in results)}/3 successes "
           f"({[r.reason for r in results]})")
+
+
+def test_rate_mode_closed_loop_flies_the_controllers_own_attitude_loop():
+    """In offboard rate mode the plant ignores the attitude: the controller's rate command (its attitude feedback)
+    alone keeps the vehicle upright and near the follow point until the perch starts."""
+    lib = Library.open()
+    sc = Scenario(offboard_mode="rate")
+    log = TrialLog()
+    r = run_trial("ow+tr", sc, 0, 0, lib, plant="px4", log=log)
+    assert isinstance(r, TrialResult)
+    follow = [k for k, s in enumerate(log.status) if s == "following"]
+    assert len(follow) > 30
+    roll = np.abs(np.array(log.roll)[follow])
+    assert roll.max() < math.radians(30.0)
+    rel = np.array([q[:3] - s for q, s in zip(log.quad, log.surface, strict=True)])[follow]
+    assert np.all(np.abs(rel[-1] - [0.0, -sc.start_behind, sc.start_above]) < 0.5)
+    with pytest.raises(InvalidInputError, match="attitudes only"):
+        run_trial("ow+tr", sc, 0, 0, lib, plant="sagittal")

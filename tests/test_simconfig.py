@@ -15,8 +15,9 @@ from lodwlib.sim.simconfig import SimConfig, load_sim_config, save_sim_config
 
 
 def test_round_trip_keeps_every_table(tmp_path) -> None:
-    cfg = SimConfig(Scenario(speed=2.0, wind=1.5, wind_dir_deg=30.0, fluct_std=0.1, attitude_lead=0.05),
-                    vehicle={"mass": 1.2}, px4={"mc_roll_p": 12.0}, mode="rate")
+    cfg = SimConfig(Scenario(speed=2.0, wind=1.5, wind_dir_deg=30.0, fluct_std=0.1, attitude_lead=0.05,
+                             offboard_mode="rate"),
+                    vehicle={"mass": 1.2}, px4={"mc_roll_p": 12.0})
     path = tmp_path / "sim.toml"
     save_sim_config(path, cfg)
     back = load_sim_config(path)
@@ -38,8 +39,8 @@ def test_explicit_changes_override_the_file(tmp_path) -> None:
     ("[scenery]\nspeed = 1\n", "scenery"),
     ("[px4]\nmc_roll_p = 'x'\n", "mc_roll_p"),
     ("[vehicle]\nmass = -1.0\n", "mass"),
-    ("[plant]\nmode = 'acro'\n", "mode"),
-    ("[plant]\nmodes = 'rate'\n", "modes"),
+    ("[scenario]\noffboard_mode = 'acro'\n", "offboard_mode"),
+    ("[plant]\nmode = 'rate'\n", "plant"),
     ("speed = [\n", "not valid TOML"),
 ])
 def test_bad_files_name_the_problem(tmp_path, text, match) -> None:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._validation import as_finite_float, as_positive_float
 from ..config import SettingsBase
-from ..controller import CONTROLLER_ALIASES, CONTROLLER_METHODS
+from ..controller import CONTROLLER_ALIASES, CONTROLLER_METHODS, OUTPUTS
 from ..errors import InvalidInputError
 from ..planner import FAMILIES
 
@@ -162,6 +162,11 @@ class Scenario(SettingsBase):
         it is not (an ablation).
     regulation_bound : -
         ``f_o`` of thrust regulation in ``[-b, b] m g``.
+    offboard_mode : {"attitude", "rate"}
+        The px4 plant's offboard mode, and so what the controller sends
+        (:attr:`~lodwlib.controller.ControllerSettings.output`): an attitude and a collective, or
+        body rates (its own attitude feedback plus the plan's feed-forward) and a collective.  The
+        sagittal and RotorPy plants fly attitudes only.
     """
 
     inclination_deg: float = 70.0
@@ -205,6 +210,7 @@ class Scenario(SettingsBase):
     disturbance_time_constant: float = 0.1
     regulation_bound: float = 0.3
     trajectory_family: str = "ruckig"
+    offboard_mode: str = "attitude"
 
     _table: ClassVar[str] = "scenario"
 
@@ -238,6 +244,8 @@ class Scenario(SettingsBase):
         s(self, "hover_thrust_error", as_finite_float(self.hover_thrust_error, "hover_thrust_error", 0.0, 0.99))
         if not isinstance(self.compensate_delays, bool):
             raise InvalidInputError(f"compensate_delays must be a bool, got {self.compensate_delays!r}")
+        if self.offboard_mode not in OUTPUTS:
+            raise InvalidInputError(f"offboard_mode must be one of {list(OUTPUTS)}, got {self.offboard_mode!r}")
         if self.trajectory_family not in FAMILIES:
             raise InvalidInputError(f"trajectory_family must be one of {list(FAMILIES)}, "
                                     f"got {self.trajectory_family!r}")

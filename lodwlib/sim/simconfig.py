@@ -3,10 +3,10 @@
 ``lodw sim --config FILE.toml`` and :func:`load_sim_config` read the tables
 
 * ``[scenario]``: every :class:`~lodwlib.sim.scenario.Scenario` field (the car, the sensors,
-  the controller's gains and timing, the hover-thrust error, the trajectory family);
+  the controller's gains and timing, the hover-thrust error, the trajectory family, the px4
+  plant's offboard mode ``offboard_mode = "attitude" | "rate"``);
 * ``[vehicle]``: :class:`~lodwlib.sim.px4_plant.Px4Vehicle` fields (the px4 plant's airframe);
-* ``[px4]``: :class:`~lodwlib.sim.px4_plant.Px4Params` fields (PX4's parameters, lower case);
-* ``[plant]``: ``mode = "attitude" | "rate"`` (PX4's offboard mode of the px4 plant).
+* ``[px4]``: :class:`~lodwlib.sim.px4_plant.Px4Params` fields (PX4's parameters, lower case).
 
 Every table and field is optional (missing ones keep their defaults); an unknown table or field
 is an :class:`~lodwlib.errors.InvalidInputError` naming it.  :func:`save_sim_config` writes the
@@ -26,7 +26,7 @@ from .scenario import Scenario
 __all__ = ["SIM_TABLES", "SimConfig", "load_sim_config", "save_sim_config"]
 
 #: The tables a simulation configuration file may hold.
-SIM_TABLES = ("scenario", "vehicle", "px4", "plant")
+SIM_TABLES = ("scenario", "vehicle", "px4")
 
 
 @dataclass(frozen=True)
@@ -40,19 +40,19 @@ class SimConfig:
         The ``[vehicle]`` and ``[px4]`` fields given (validated against
         :class:`~lodwlib.sim.px4_plant.Px4Vehicle` / ``Px4Params``; plain dicts so that reading a
         file needs no RotorPy).
-    mode : {"attitude", "rate"}
     """
 
     scenario: Scenario = field(default_factory=Scenario)
     vehicle: dict[str, Any] = field(default_factory=dict)
     px4: dict[str, Any] = field(default_factory=dict)
-    mode: str = "attitude"
 
     def px4_factory(self) -> Any:
-        """The px4 plant factory of this configuration (:class:`~lodwlib.sim.px4_plant.Px4PlantFactory`)."""
+        """The px4 plant factory of this configuration (:class:`~lodwlib.sim.px4_plant.Px4PlantFactory`), in the
+        scenario's offboard mode."""
         from .px4_plant import Px4Params, Px4PlantFactory, Px4Vehicle
 
-        return Px4PlantFactory(Px4Vehicle.from_dict(self.vehicle), Px4Params.from_dict(self.px4), mode=self.mode)
+        return Px4PlantFactory(Px4Vehicle.from_dict(self.vehicle), Px4Params.from_dict(self.px4),
+                               mode=self.scenario.offboard_mode)
 
 
 def _table(raw: dict[str, Any], name: str, path: str) -> dict[str, Any]:
@@ -82,15 +82,7 @@ def load_sim_config(path: str | os.PathLike[str], **scenario_changes: Any) -> Si
     if unknown:
         raise InvalidInputError(f"config file {where!r}: unknown table(s) {unknown}; accepted: {list(SIM_TABLES)}")
     scenario = Scenario.from_dict({**_table(raw, "scenario", where), **scenario_changes})
-    plant = _table(raw, "plant", where)
-    extra = sorted(set(plant) - {"mode"})
-    if extra:
-        raise InvalidInputError(f"config file {where!r}: unknown [plant] field(s) {extra}; accepted: ['mode']")
-    mode = plant.get("mode", "attitude")
-    if mode not in ("attitude", "rate"):
-        raise InvalidInputError(f"config file {where!r}: [plant] mode must be 'attitude' or 'rate', got {mode!r}")
-    cfg = SimConfig(scenario=scenario, vehicle=_table(raw, "vehicle", where), px4=_table(raw, "px4", where),
-                    mode=mode)
+    cfg = SimConfig(scenario=scenario, vehicle=_table(raw, "vehicle", where), px4=_table(raw, "px4", where))
     _check_px4_tables(cfg)
     return cfg
 
@@ -106,5 +98,5 @@ def _check_px4_tables(cfg: SimConfig) -> None:
 def save_sim_config(path: str | os.PathLike[str], config: SimConfig) -> None:
     """Write ``config`` as a simulation configuration file (atomically)."""
     write_toml(path, {"scenario": config.scenario.to_dict(), "vehicle": dict(config.vehicle),
-                      "px4": dict(config.px4), "plant": {"mode": config.mode}},
+                      "px4": dict(config.px4)},
                header="lodwlib simulation configuration (lodw sim --config)")

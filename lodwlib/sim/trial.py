@@ -127,8 +127,12 @@ def make_plant(name: str, rng: np.random.Generator, heading: float = math.pi / 2
     The sagittal plant moves in the vertical plane of the car's ``heading`` (rad).  RotorPy's
     rotor-speed noise (if the vehicle has any) and the PX4 plant's hover-thrust error are drawn
     from a child of ``rng`` (``rng.spawn``: it does not advance ``rng``'s own stream, the car's); the
-    latter's half-width is the ``scenario``'s ``hover_thrust_error`` (default 0.10).
+    latter's half-width is the ``scenario``'s ``hover_thrust_error`` (default 0.10), its offboard mode
+    the scenario's ``offboard_mode`` (the other plants fly attitudes only).
     """
+    mode = scenario.offboard_mode if scenario is not None else "attitude"
+    if name in ("sagittal", "rotorpy") and mode != "attitude":
+        raise InvalidInputError(f"offboard_mode {mode!r}: the {name} plant flies attitudes only; use the px4 plant")
     if name == "sagittal":
         return SagittalPlant(heading=heading)
     if name == "rotorpy":
@@ -138,7 +142,7 @@ def make_plant(name: str, rng: np.random.Generator, heading: float = math.pi / 2
     if name == "px4":
         from .px4_plant import Px4PlantFactory
 
-        return Px4PlantFactory()(scenario if scenario is not None else Scenario(), rng)
+        return Px4PlantFactory(mode=mode)(scenario if scenario is not None else Scenario(), rng)
     raise InvalidInputError(f"plant must be 'sagittal', 'rotorpy' or 'px4', got {name!r}")
 
 
@@ -157,8 +161,9 @@ def make_controller(method: str, scenario: Scenario, library: Library, plant: Pl
     method = resolve_method(method)
     lead = sc.attitude_lead if sc.attitude_lead is not None else plant_attitude_lag(plant)
     known = sc.compensate_delays
+    output = getattr(plant, "mode", "attitude")  # what the plant flies
     settings = ControllerSettings(
-        follow_behind=sc.start_behind, follow_above=sc.start_above, tracking_kp=sc.tracking_kp,
+        output=output, follow_behind=sc.start_behind, follow_above=sc.start_above, tracking_kp=sc.tracking_kp,
         tracking_kd=sc.tracking_kd, attitude_lead=lead,
         state_latency=sc.steps(sc.state_latency) * sc.dt if known else 0.0,
         actuation_delay=sc.steps(sc.compute_delay) * sc.dt if known else 0.0,
@@ -181,7 +186,8 @@ _LAGS: dict[str, float] = {}
 
 def plant_attitude_lag(plant: Plant) -> float:
     """The plant's attitude delay (s): the time to 50 % of a 0.5 rad roll step
-    (:func:`~lodwlib.sim.response.step_delay`), measured on a copy.
+    (:func:`~lodwlib.sim.response.step_delay`), or in rate mode of a 5 rad/s roll-rate step
+    (:func:`~lodwlib.sim.response.rate_response`), measured on a copy.
 
     The step delay, not the lag behind a slow ramp (``ramp_lag``, ``1 / MC_ROLL_P`` for PX4's P
     loop): on the px4 plant the ramp lag as the lead flew far worse on development trials (issue 12's
@@ -196,11 +202,11 @@ def plant_attitude_lag(plant: Plant) -> float:
     key = "|".join(repr(getattr(plant, name, None)) for name in ("params", "airframe", "px4", "mode", "aero"))
     key = type(plant).__name__ + key
     if key not in _LAGS:
-        from .response import step_delay
+        from .response import rate_response, step_delay
 
         nominal = getattr(plant, "nominal", None)
         probe = nominal() if callable(nominal) else copy.deepcopy(plant)
-        lag = step_delay(probe)
+        lag = rate_response(probe).delay if getattr(plant, "mode", "attitude") == "rate" else step_delay(probe)
         if not math.isfinite(lag) or lag < 0.0:
             raise InvalidInputError(f"cannot measure the attitude delay of {type(plant).__name__} (got {lag}); "
                                     "set Scenario.attitude_lead")
