@@ -35,7 +35,9 @@ Each call of :meth:`Planner.step` (30 Hz onboard) does:
    trajectory instead.
 4. When the remaining time of the committed plan is below ``T_eps`` the
    **attitude stage** begins: the plan is frozen and handed over to thrust
-   regulation (Section IV).
+   regulation (Section IV).  The plan frozen is the last one flown (the paper's
+   output ``x(t)``: after complementary steps, the transformed trajectory with
+   the updated target), not the last solved one.
 
 ``method="te"`` is the two-end baseline: the same FindTime and segment
 planning with no waypoints (current state straight to the predicted terminal
@@ -571,7 +573,8 @@ class Planner:
         self._cache: OrderedDict[tuple, _Chain | LodwError] = OrderedDict()
         #: library lookups made (cache misses) since construction
         self.cache_misses = 0
-        self._last: _Solved | None = None
+        self._last: _Solved | None = None  # the last solved trajectory (x_ls: the complementary planner transforms it)
+        self._flown: _Solved | None = None  # the last trajectory returned (solved, transformed or kept)
         self._calls = 0
 
     def __repr__(self) -> str:
@@ -581,7 +584,7 @@ class Planner:
 
     def reset(self) -> None:
         """Forget the last solved trajectory (a new approach starts)."""
-        self._last = None
+        self._last = self._flown = None
 
     # ------------------------------------------------------------------ public step
     def step(self, t: float, quad_state: Any, surface: SurfacePrediction) -> PlanResult:
@@ -630,6 +633,7 @@ class Planner:
         """No new plan: keep the last solved trajectory if there is one, else HOLD."""
         if self._last is None:
             return self._result(PlanStatus.HOLD, reason, t, None, outside=outside)
+        self._flown = self._last
         return self._result(PlanStatus.KEPT, reason + "; keeping the last solved trajectory", t, self._last,
                             outside=outside)
 
@@ -1067,10 +1071,10 @@ class Planner:
             xq = rotate_states(xq, rot.T)
         outside = self._outside(xq)
         note = "; start state outside the limits" if outside else ""
-        last = self._last
-        if last is not None and last.trajectory.end_time - t < self.settings.T_eps:
-            what = "plan frozen" if last.trajectory.end_time > t else "the plan has ended"
-            return self._result(PlanStatus.ATTITUDE_STAGE, f"attitude stage: {what}" + note, t, last,
+        last, flown = self._last, self._flown
+        if flown is not None and flown.trajectory.end_time - t < self.settings.T_eps:
+            what = "plan frozen" if flown.trajectory.end_time > t else "the plan has ended"
+            return self._result(PlanStatus.ATTITUDE_STAGE, f"attitude stage: {what}" + note, t, flown,
                                 outside=outside)
         if not self.limits.perch_acceleration_ok(phi):
             return self._fallback(t, f"no perching state: g Z_s - g e3 outside the acceleration box at "
@@ -1086,7 +1090,7 @@ class Planner:
                 if rot is not None:
                     traj, waypoints = traj.rotated(yaw), rotate_states(waypoints, rot)
                 solved = _Solved(trajectory=traj, k=cand.k, waypoints=waypoints, target=waypoints[0])
-                self._last = solved
+                self._last = self._flown = solved
                 status = PlanStatus.ATTITUDE_STAGE if cand.T_f < self.settings.T_eps else PlanStatus.PLANNED
                 return self._result(status, note.lstrip("; "), t, solved, outside=outside)
         if self.complementary and last is not None:
@@ -1095,8 +1099,8 @@ class Planner:
             traj, target = self._complementary(t, xq, surface, phi, seen)
             if rot is not None:
                 traj, target = traj.rotated(yaw), rotate_states(target, rot)
-            return self._result(PlanStatus.COMPLEMENTARY, why + note, t, last, trajectory=traj, target=target,
-                                outside=outside)
+            self._flown = _Solved(trajectory=traj, k=last.k, waypoints=last.waypoints, target=target)
+            return self._result(PlanStatus.COMPLEMENTARY, why + note, t, self._flown, outside=outside)
         return self._fallback(t, why + note, outside)
 
 

@@ -271,6 +271,12 @@ def test_complementary_and_kept_when_findtime_fails(library: Library) -> None:
         abl = Planner(library, settings=EXACT, complementary=False)
         abl.step(0.0, x, surf)
         assert abl.step(t, xq, jumped).status == PlanStatus.KEPT
+        # the attitude stage freezes the trajectory flown (the transformed one, the paper's output x(t)), not the
+        # last solved one; a further failed step transforms the last solved one again
+        t2 = first.end_time - 0.5 * planner.settings.T_eps
+        frozen = planner.step(t2, traj.state_at(t2), jumped)
+        assert frozen.status == PlanStatus.ATTITUDE_STAGE and frozen.trajectory is traj
+        np.testing.assert_array_equal(frozen.target, res.target)
 
 
 def test_attitude_stage_freezes_the_plan(library: Library) -> None:
