@@ -314,6 +314,8 @@ def test_the_controller_is_told_the_state_latency_ago(library) -> None:
 #: Trials of ``main`` at d4c9035 (before the car's slow processes and the sensors), produced there with
 #: ``run_trial(method, SCENARIOS[key], 0, index, Library.open())`` (``"rotorpy"``: plant="rotorpy"):
 #: (method, scenario, index, reason, impact, min_tf, min_dis, len(solved_tf), sum(solved_tf), statuses).
+#: (The oracle left this list when its prediction changed deliberately: from the world's own time, without the
+#: white frame jitter; tests/test_world.py tests it.)
 REFERENCE = [
     ("ow+tr", "A", 0, "success", {"p_ry": 0.07387474028022789, "v_r_tau": 0.8236502913892252,
                                   "v_rn": -1.252785301049244, "phi_error": 0.05143087868593854,
@@ -324,11 +326,6 @@ REFERENCE = [
                                   "v_rn": -1.8667276320429058, "phi_error": -0.06333875008066037,
                                   "time": 2.4866666666664727},
      0.39375000000018234, 1.4976977265881677, 64, 88.36250000000453, {"planned": 64, "kept": 4, "attitude_stage": 1}),
-    ("oracle", "A", 2, "success", {"p_ry": 0.004302085130102611, "v_r_tau": 0.7712528360967371,
-                                   "v_rn": -1.616903638195723, "phi_error": 0.013059743081106356,
-                                   "time": 2.4866666666664727},
-     0.4208333333335168, 1.6052808119416546, 63, 143.13750000000456,
-     {"planned": 63, "complementary": 5, "attitude_stage": 1}),
     ("ow+at", "B", 3, "success", {"p_ry": -0.0008501453463465661, "v_r_tau": 0.3108663036664643,
                                   "v_rn": -0.8960124851265416, "phi_error": 0.008637368354666997,
                                   "time": 2.5366666666664806},
@@ -359,10 +356,12 @@ SCENARIOS = {"A": Scenario.idealised(**OLD),
 
 def _check_reference(library, ref, plant="sagittal") -> None:
     """Bitwise main's trial; for TR, whose thrust since falls back to AT+D's where the regulator does not
-    regulate (a deliberate change of the attitude stage), bitwise up to the attitude stage: every plan."""
+    regulate, and for OW, whose attitude stage since freezes the trajectory last flown (after complementary steps
+    the transformed one, not the last solved one): deliberate changes of the attitude stage, bitwise up to it,
+    every plan."""
     method, key, index, reason, impact, min_tf, min_dis, n_solved, sum_solved, statuses = ref
     r = run_trial(method, SCENARIOS[key], 0, index, library, plant=plant)
-    if not method.endswith("+tr") and method != "oracle":  # the oracle is OW+TR
+    if method.startswith("te") and not method.endswith("+tr"):
         assert (r.reason, r.impact) == (reason, impact)
     assert (r.min_tf, r.min_dis) == (min_tf, min_dis)
     assert (len(r.solved_tf), sum(r.solved_tf), r.statuses) == (n_solved, sum_solved, statuses)

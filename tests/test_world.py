@@ -258,6 +258,36 @@ def test_truth_estimator_follows_the_car_on_a_curve() -> None:
     assert straight.yaw_rate == 0.0
 
 
+def test_truth_estimator_predicts_from_the_worlds_time_without_the_jitter() -> None:
+    """Asked for a later time (a controller predicting to when its setpoint acts), the oracle extrapolates from the
+    world's own time; the frame-to-frame jitter (white) is not in its velocity, the slow speed error and the bump
+    rate are."""
+    sc = Scenario(speed=2.0, vel_fluct_y=0.5, vel_fluct_z=0.2, fluct_std=0.3, bump_std=0.02)
+    car = CarWorld(sc, np.random.default_rng(3))
+    for _ in range(2 * 600):
+        car.advance(1 / 600)
+    assert car.time == pytest.approx(2.0)
+    car.redraw()
+    np.testing.assert_allclose(car.velocity - car.predictable_velocity, car.offset, atol=1e-12)
+    assert np.linalg.norm(car.offset) > 0.0
+    np.testing.assert_allclose(car.predictable_velocity,
+                               car.direction * (car.nominal + car.speed_error) + [0.0, 0.0, car.bump_rate])
+    oracle = TruthEstimator(car)
+    now, later = oracle.predict(car.time), oracle.predict(car.time + 0.05)
+    np.testing.assert_array_equal(now.position, car.position)
+    assert later.time == pytest.approx(car.time + 0.05)
+    np.testing.assert_allclose(later.position, car.position + 0.05 * car.predictable_velocity, atol=1e-12)
+    # with every random process off the prediction is where the car gets to
+    calm = CarWorld(Scenario(speed=2.0, vel_fluct_y=0.0, vel_fluct_z=0.0, fluct_std=0.0, bump_std=0.0),
+                    np.random.default_rng(0))
+    for _ in range(3 * 600):
+        calm.advance(1 / 600)
+    pred = TruthEstimator(calm).predict(calm.time + 0.2)
+    for _ in range(120):
+        calm.advance(1 / 600)
+    np.testing.assert_allclose(pred.position, calm.position, atol=1e-9)
+
+
 # ------------------------------------------------------------------------------------ the wind
 class WindRecorder:
     """A sagittal plant that records the wind it is given (a plant factory: ``(scenario, rng) -> plant``)."""

@@ -138,6 +138,8 @@ class CarWorld:
         ``yaw_rate / speed`` (0: straight).
     wind_seed : int
         Seed of the trial's gusts (drawn from ``rng`` right after the car's first offset).
+    time : s
+        The world's own clock: the sum of the ``dt`` it advanced by.
     """
 
     def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
@@ -167,6 +169,7 @@ class CarWorld:
         self._transitions: dict[float, tuple[float, ...]] = {}
         self.position = self._base.copy()
         self.position[2] += self.bump
+        self.time = 0.0
         self.redraw()
         self.wind_seed = int(rng.integers(2**32))
 
@@ -178,6 +181,13 @@ class CarWorld:
             else self.direction * self.nominal
         v = v + self.offset
         return v + _E3 * self.bump_rate if self.bump_rate != 0.0 else v
+
+    @property
+    def predictable_velocity(self) -> np.ndarray:
+        """:attr:`velocity` without this period's frame-to-frame jitter (white: it predicts nothing of the
+        future motion), m/s: what the car's motion will continue from."""
+        v = self.direction * (self.nominal + self.speed_error)
+        return v + _E3 * self.bump_rate
 
     @property
     def yaw_rate(self) -> float:
@@ -243,6 +253,7 @@ class CarWorld:
             self._turn(self.yaw + dpsi)
         self.nominal = v1
         self.speed_error = x1
+        self.time += dt
         if self.bump != 0.0:
             self.position = self._base.copy()
             self.position[2] += self.bump
@@ -278,7 +289,14 @@ class CarWorld:
 
 
 class TruthEstimator:
-    """The oracle's surface estimator: the world's true current surface state (its yaw rate too), always healthy."""
+    """The oracle's surface estimator: the world's true current surface state, always healthy.
+
+    Its prediction starts at the world's own time (:attr:`CarWorld.time`: a controller that predicts
+    to when its setpoint acts asks for a later time) from the true position and the predictable
+    velocity (:attr:`CarWorld.predictable_velocity`: the frame-to-frame jitter, white, left out), the
+    true normal and the yaw rate of the predictable speed: the best constant-velocity prediction the
+    world allows.
+    """
 
     def __init__(self, world: CarWorld) -> None:
         self.world = world
@@ -291,7 +309,13 @@ class TruthEstimator:
 
     def predict(self, t: float) -> SurfacePrediction:
         w = self.world
-        return SurfacePrediction(t, w.position.copy(), w.velocity, normal=w.normal, yaw_rate=w.yaw_rate)
+        yaw_rate = w.curvature * (w.nominal + w.speed_error)
+        now = SurfacePrediction(w.time, w.position.copy(), w.predictable_velocity, normal=w.normal,
+                                yaw_rate=yaw_rate)
+        if t == w.time:
+            return now
+        p, v = now.state_at(t)
+        return SurfacePrediction(t, p, v, normal=now.normal_at(t), yaw_rate=yaw_rate)
 
 
 def sinusoid_wind(mean: float, direction: np.ndarray, seed: int) -> Callable[[float], np.ndarray]:
