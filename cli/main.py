@@ -86,6 +86,13 @@ class _Command(click.Command):
         return super().parse_args(ctx, args)
 
 
+class _OneLineFormatter(logging.Formatter):
+    """A log record as one line: no traceback (a logged ``exc_info`` is left out), newlines joined."""
+
+    def format(self, record: logging.LogRecord) -> str:  # noqa: D102
+        return " ".join((self._fmt or "%(message)s").replace("%(message)s", record.getMessage()).split())
+
+
 def _log_warnings_to_stderr() -> None:
     """The library's logged warnings (e.g. a dask cluster without workers) as ``lodw: warning: ...`` lines."""
     log = logging.getLogger("lodwlib")
@@ -93,7 +100,7 @@ def _log_warnings_to_stderr() -> None:
         handler = logging.StreamHandler(sys.stderr)
         handler.set_name("lodw-cli")
         handler.setLevel(logging.WARNING)
-        handler.setFormatter(logging.Formatter("lodw: warning: %(message)s"))
+        handler.setFormatter(_OneLineFormatter("lodw: warning: %(message)s"))
         log.addHandler(handler)
 
 
@@ -722,3 +729,123 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
     for out in (log_out, plot_out):
         if out is not None:
             click.echo(f"wrote {out}")
+
+
+#: Tables of ``lodw fly --config``: the controller's, the planner's, the estimator's and the clock filter's settings.
+_FLY_TABLES = ("controller", "planner", "estimator", "clock")
+
+
+def _fly_config(path: str | None) -> dict[str, Any]:
+    """``lodw fly --config``'s settings objects by table (absent tables: not in the dict)."""
+    if path is None:
+        return {}
+    from lodwlib.config import read_toml
+    from lodwlib.estimator import EstimatorSettings
+    from lodwlib.mavlink.clock import ClockSettings
+
+    classes: dict[str, Any] = {"controller": lodwlib.ControllerSettings, "planner": PlannerSettings,
+               "estimator": EstimatorSettings, "clock": ClockSettings}
+    raw = read_toml(path)
+    unknown = sorted(set(raw) - set(_FLY_TABLES))
+    if unknown:
+        raise click.BadParameter(f"unknown table(s) {unknown} in {path!r}; accepted: {list(_FLY_TABLES)}",
+                                 param_hint="'--config'")
+    out = {}
+    for key, body in raw.items():
+        if not isinstance(body, dict):
+            raise click.BadParameter(f"[{key}] in {path!r} must be a table", param_hint="'--config'")
+        if key == "controller" and {"state_latency", "actuation_delay"} & set(body):
+            raise click.BadParameter("give the delays as --state-latency / --actuation-delay, not in [controller]",
+                                     param_hint="'--config'")
+        out[key] = classes[key].from_dict(body)
+    return out
+
+
+@cli.command()
+@click.option("--connect", "url", type=str, required=True,
+              help="Link to the vehicle, as pymavlink takes it: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                   "tcpin:HOST:PORT, or a serial device /dev/ttyUSB0,921600.")
+@click.option("--mass", type=float, required=True, help="Vehicle mass (kg).")
+@click.option("--hover-thrust", type=float, default=0.5, show_default=True,
+              help="PX4's MPC_THR_HOVER: normalised thrust that holds the weight.")
+@click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
+              help="Library file (default: the shipped library).")
+@click.option("--method", type=str, default="ow+tr", show_default=True,
+              help="<ow|te>+<tr|tr-paper|at|at+d> (ow = ow+at, te = te+at).")
+@click.option("--engage-after", type=float, default=2.0, show_default=True,
+              help="Start the perch this long after the vehicle reports armed and OFFBOARD (s).")
+@click.option("--connect-timeout", type=float, default=10.0, show_default=True,
+              help="Longest wait for the vehicle's first HEARTBEAT and state, and its first LANDING_TARGET (s).")
+@click.option("--duration", type=float, default=120.0, show_default=True, help="Longest run in all (s).")
+@click.option("--target-system", type=int, default=1, show_default=True,
+              help="The vehicle's MAVLink system id (other systems are ignored).")
+@click.option("--rate-mode", is_flag=True, help="Send body rates and thrust (attitude ignored).")
+@click.option("--log", "log_out", type=click.Path(dir_okay=False), default=None,
+              help="Write the bridge's samples (times, states, setpoints, stage) to an HDF5 file.")
+@click.option("--arm", is_flag=True, help="Arm the vehicle (MAV_CMD_COMPONENT_ARM_DISARM).")
+@click.option("--offboard", is_flag=True, help="Switch the vehicle to OFFBOARD (MAV_CMD_DO_SET_MODE 1, 6).")
+@click.option("--rate", type=float, default=30.0, show_default=True, help="Control rate (Hz, >= 30).")
+@click.option("--stale-timeout", type=float, default=0.3, show_default=True,
+              help="Failsafe when no new state or detection arrived for this long (s).")
+@click.option("--state-latency", type=float, default=None, show_default="measured",
+              help="State latency the controller is told (s; default: measured while connecting).")
+@click.option("--actuation-delay", type=float, default=None, show_default="measured",
+              help="Actuation delay the controller is told (s; default: compute allowance + link delay).")
+@click.option("--time-budget", type=float, default=0.02, show_default=True,
+              help="The planner's FindTime budget (s; 0: unbounded and deterministic, as lodw sim).")
+@click.option("--source-system", type=int, default=1, show_default=True, help="The bridge's own system id.")
+@click.option("--source-component", type=int, default=191, show_default=True,
+              help="The bridge's own component id (191: MAV_COMP_ID_ONBOARD_COMPUTER).")
+@click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
+              help="TOML file: [controller], [planner], [estimator], [clock] tables.")
+def fly(url: str, mass: float, hover_thrust: float, library: str | None, method: str, engage_after: float,
+        connect_timeout: float, duration: float, target_system: int, rate_mode: bool, log_out: str | None, arm: bool,
+        offboard: bool, rate: float, stale_timeout: float, state_latency: float | None,
+        actuation_delay: float | None, time_budget: float, source_system: int, source_component: int,
+        config: str | None) -> int:
+    """Fly the perch on a PX4 vehicle over MAVLink (SET_ATTITUDE_TARGET at the control rate).
+
+    Exit codes: 0 the perch is done; 3 a failsafe (level climb for 1 s, then the stream stops and
+    PX4's offboard-loss failsafe takes over) or a vehicle that never answered or is not PX4;
+    130 Ctrl-C (the same failsafe); 2 bad input.  See docs/mavlink.md.
+    """
+    try:
+        import pymavlink  # noqa: F401
+    except ImportError as exc:
+        raise LodwError("lodw fly needs pymavlink: pip install 'lodwlib[mavlink]'") from exc
+    from lodwlib.controller import resolve_controller_method
+    from lodwlib.mavlink import bridge as B
+
+    resolve_controller_method(method)
+    _check_output(log_out, "--log")
+    tables = _fly_config(config)
+    settings = B.FlySettings(
+        connect=url, mass=mass, hover_thrust=hover_thrust, library=library, method=method, engage_after=engage_after,
+        connect_timeout=connect_timeout, duration=duration, target_system=target_system, rate_mode=rate_mode,
+        rate=rate, stale_timeout=stale_timeout, arm=arm, offboard=offboard, source_system=source_system,
+        source_component=source_component, state_latency=state_latency, actuation_delay=actuation_delay,
+        time_budget=None if time_budget == 0.0 else time_budget)
+    try:
+        bridge = B.Bridge(settings, controller_settings=tables.get("controller"),
+                          planner_settings=tables.get("planner"), estimator_settings=tables.get("estimator"),
+                          clock_settings=tables.get("clock"))
+        res = bridge.run()
+    except KeyboardInterrupt:
+        click.echo("lodw: interrupted (Ctrl-C) before the vehicle was connected", err=True)
+        return B.EXIT_INTERRUPTED
+    if log_out is not None:
+        with _writing(log_out, "--log"):
+            B.write_fly_log(log_out, res, settings)
+    climb = f"level climb for {settings.climb_time:g} s, stream stopped"
+    if res.exit_code == B.EXIT_OK:
+        click.echo(f"fly: done: {res.reason}")
+    elif res.exit_code == B.EXIT_INTERRUPTED:
+        click.echo(f"lodw: interrupted (Ctrl-C): {climb if res.counts.get('climb_setpoints') else 'nothing sent'}",
+                   err=True)
+    elif res.counts.get("climb_setpoints"):
+        click.echo(f"lodw: failsafe: {res.reason}; {climb}", err=True)
+    else:
+        click.echo(f"lodw: error: {res.reason}", err=True)
+    if log_out is not None and res.exit_code == B.EXIT_OK:
+        click.echo(f"wrote {log_out}")
+    return res.exit_code

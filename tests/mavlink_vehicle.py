@@ -1,0 +1,146 @@
+"""A fake MAVLink vehicle for the bridge's tests: a pymavlink connection on the loopback, in a thread.
+
+It is not a simulator: it holds a still vehicle (hovering level at a given point) and a still surface, and
+sends what PX4 would send of them -- HEARTBEAT (PX4, armed and OFFBOARD unless told otherwise),
+LOCAL_POSITION_NED and ATTITUDE_QUATERNION at ``state_rate``, LANDING_TARGET at ``detection_rate``, and
+answers TIMESYNC -- with hooks to misbehave (stop the state, send NaN, garbage, another autopilot).  Every
+message the bridge sends it is decoded with pymavlink's own definitions (``pymavlink.dialects.v20.common``)
+and kept, with its arrival time, in :attr:`FakeVehicle.received`.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lodwlib.dynamics import surface_normal
+from lodwlib.mavlink.frames import enu_to_ned, landing_target_quaternion, quaternion_enu_to_ned
+
+#: PX4 armed + OFFBOARD: base_mode SAFETY_ARMED | CUSTOM_MODE_ENABLED, main mode 6 in custom_mode bits 16-23.
+ARMED, CUSTOM = 128, 1
+OFFBOARD_CUSTOM_MODE = 6 << 16
+
+
+def free_udp_port() -> int:
+    """A UDP port nobody listens on now (bound and released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class VehicleSetup:
+    """What the fake vehicle says (ENU / FLU inputs; it sends NED / FRD)."""
+
+    position: tuple[float, float, float] = (0.0, -3.0, 2.2)  # the follow point of the default surface
+    yaw: float = math.pi / 2  # body x along +Y (ENU): the car's direction of travel
+    surface: tuple[float, float, float] = (0.0, 0.0, 1.2)  # contact point
+    inclination: float = math.radians(70.0)
+    heading: float = math.pi / 2
+    system: int = 1
+    component: int = 1
+    autopilot: int = 12  # MAV_AUTOPILOT_PX4
+    armed: bool = True
+    offboard: bool = True
+    state_rate: float = 50.0
+    detection_rate: float = 30.0
+    heartbeat_rate: float = 2.0
+    clock_offset: float = 1234.5  # the vehicle's boot clock = local monotonic time - ... + this
+    answer_timesync: bool = True
+    stop_state_after: float = math.inf  # s after the start: no more LOCAL_POSITION_NED / ATTITUDE_QUATERNION
+    nan_after: float = math.inf  # s after the start: LOCAL_POSITION_NED carries a NaN
+    garbage: bool = False  # interleave random bytes
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class FakeVehicle(threading.Thread):
+    """The fake vehicle on ``udpout:127.0.0.1:port`` (the bridge listens with ``udpin``), run as a thread.
+
+    Stop it with :meth:`stop` (it also stops itself after ``lifetime`` s).
+    """
+
+    def __init__(self, port: int, setup: VehicleSetup | None = None, lifetime: float = 30.0) -> None:
+        super().__init__(daemon=True)
+        from pymavlink import mavutil
+        from pymavlink.dialects.v20 import common
+
+        self.setup = setup or VehicleSetup()
+        self.port = port
+        self.lifetime = lifetime
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=self.setup.system,
+                                               source_component=self.setup.component)
+        self.conn.mav = common.MAVLink(self.conn, srcSystem=self.setup.system, srcComponent=self.setup.component)
+        self.conn.mav.robust_parsing = True
+        self.conn.first_byte = False
+        self.received: list[tuple[float, Any]] = []
+        self._halt = threading.Event()
+        self._rng = np.random.default_rng(0)
+        self.t0 = time.monotonic()
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(timeout=5.0)
+        self.conn.close()
+
+    def boot(self, now: float) -> float:
+        """The vehicle's clock (s) at local time ``now``."""
+        return now - self.t0 + self.setup.clock_offset
+
+    def messages(self, kind: str) -> list[tuple[float, Any]]:
+        return [(t, m) for t, m in self.received if m.get_type() == kind]
+
+    def run(self) -> None:
+        s = self.setup
+        mav = self.conn.mav
+        p_ned = enu_to_ned(s.position)
+        from lodwlib.attitude import attitude_from_thrust
+
+        q_enu, _ = attitude_from_thrust(np.array([0.0, 0.0, 1.0]), s.yaw)
+        q_ned = quaternion_enu_to_ned(q_enu)
+        normal = surface_normal(s.inclination, s.heading)
+        lt_q = landing_target_quaternion(normal)
+        lt_p = enu_to_ned(s.surface)
+        next_state = next_det = next_hb = 0.0
+        while not self._halt.is_set():
+            now = time.monotonic()
+            el = now - self.t0
+            if el > self.lifetime:
+                return
+            if el >= next_hb:
+                next_hb += 1.0 / s.heartbeat_rate
+                base = (ARMED if s.armed else 0) | CUSTOM
+                custom = OFFBOARD_CUSTOM_MODE if s.offboard else (3 << 16)  # POSCTL otherwise
+                mav.heartbeat_send(2, s.autopilot, base, custom, 4)  # MAV_TYPE_QUADROTOR, MAV_STATE_ACTIVE
+            boot = self.boot(now)
+            if el >= next_state:
+                next_state += 1.0 / s.state_rate
+                if el < s.stop_state_after:
+                    ms = int(boot * 1000.0)
+                    x = float("nan") if el >= s.nan_after else float(p_ned[0])
+                    mav.local_position_ned_send(ms, x, float(p_ned[1]), float(p_ned[2]), 0.0, 0.0, 0.0)
+                    mav.attitude_quaternion_send(ms, *[float(v) for v in q_ned], 0.0, 0.0, 0.0)
+            if el >= next_det:
+                next_det += 1.0 / s.detection_rate
+                mav.landing_target_send(int(boot * 1e6), 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, float(lt_p[0]),
+                                        float(lt_p[1]), float(lt_p[2]), [float(v) for v in lt_q], 0, 1)
+            if s.garbage:
+                self.conn.write(self._rng.integers(0, 256, 40, dtype=np.uint8).tobytes())
+            while True:
+                try:
+                    m = self.conn.recv_msg()
+                except Exception:  # noqa: BLE001 - the bridge gone
+                    m = None
+                if m is None:
+                    break
+                if m.get_type() == "BAD_DATA":
+                    continue
+                self.received.append((time.monotonic(), m))
+                if m.get_type() == "TIMESYNC" and m.tc1 == 0 and s.answer_timesync:
+                    mav.timesync_send(int(self.boot(time.monotonic()) * 1e9), m.ts1)
+            self.conn.select(0.002)
