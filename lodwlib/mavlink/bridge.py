@@ -390,6 +390,11 @@ class Bridge:
     estimator_settings : EstimatorSettings, optional
         The surface estimator's (default: :class:`~lodwlib.estimator.EstimatorSettings`'s defaults).
     clock_settings : ClockSettings, optional
+    controller_factory : callable, optional
+        ``(ControllerSettings) -> controller``: builds the controller once the delays are known (the settings
+        carry them); anything with :class:`~lodwlib.PerchingController`'s ``update``, ``engage``,
+        ``estimator``, ``limits`` and ``stage``.  Default: a :class:`~lodwlib.PerchingController` of the
+        settings' mass, method and rate on ``library``.
     clock : callable
         The local monotonic clock (s).
     connection : object, optional
@@ -400,6 +405,7 @@ class Bridge:
                  controller_settings: ControllerSettings | None = None,
                  planner_settings: PlannerSettings | None = None,
                  estimator_settings: EstimatorSettings | None = None, clock_settings: ClockSettings | None = None,
+                 controller_factory: Callable[[ControllerSettings], Any] | None = None,
                  clock: Callable[[], float] = time.monotonic, connection: Any = None) -> None:
         if not isinstance(settings, FlySettings):
             raise InvalidInputError(f"settings must be a FlySettings, got {type(settings).__name__}")
@@ -409,11 +415,12 @@ class Bridge:
         self.planner_settings = planner_settings if planner_settings is not None else \
             PlannerSettings(time_budget=settings.time_budget)
         self.estimator_settings = estimator_settings
+        self.controller_factory = controller_factory if controller_factory is not None else self._default_controller
         self.vclock = VehicleClock(clock_settings)
         self.detection_clock = VehicleClock(clock_settings)  # for epoch-stamped LANDING_TARGETs
         self._now = clock
         self.conn = connection
-        self.controller: PerchingController | None = None
+        self.controller: Any = None
         self.counts: collections.Counter[str] = collections.Counter()
         self._warned: set[str] = set()
         self._reset_state()
@@ -555,6 +562,12 @@ class Bridge:
                                          ("ATTITUDE_QUATERNION", self._attitude is not None)) if not ok]
         return f"no {' and '.join(missing)} from system {st.target_system} {within}"
 
+    def _default_controller(self, cs: ControllerSettings) -> PerchingController:
+        st = self.settings
+        return PerchingController(st.mass, library=self.library, method=st.method, control_period=st.period,
+                                  settings=cs, planner_settings=self.planner_settings,
+                                  estimator=SurfaceEstimator(settings=self.estimator_settings))
+
     def _build_controller(self) -> None:
         st = self.settings
         now = self.now()
@@ -568,10 +581,7 @@ class Bridge:
             min(1.0, st.compute_delay + uplink)
         cs = dataclasses.replace(self.controller_settings, state_latency=self._state_latency,
                                  actuation_delay=self._actuation_delay)
-        self.controller = PerchingController(st.mass, library=self.library, method=st.method,
-                                             control_period=st.period, settings=cs,
-                                             planner_settings=self.planner_settings,
-                                             estimator=SurfaceEstimator(settings=self.estimator_settings))
+        self.controller = self.controller_factory(cs)
         ttw = self.controller.limits.thrust_to_weight
         if ttw > 1.0 / st.hover_thrust + 1e-9:
             log.warning("the vehicle's thrust-to-weight %g exceeds 1/hover-thrust = %g: thrust above %g m g "

@@ -17,11 +17,13 @@ the bridge's own clock is a local monotonic one.  A :class:`VehicleClock` estima
 
 Each kind is filtered by an :class:`OffsetFilter`: the samples fall into buckets of
 ``bucket`` seconds of local time, each keeping its best sample (the least offset for arrivals,
-the least round-trip time for round trips); a straight line is fitted to the last ``buckets``
-buckets' best samples, so a clock that runs at a slightly different rate (a skew, or a
-simulation not quite in real time) is followed, and a delay spike is never the estimate.  With
-fewer than three buckets the estimate is the best sample so far.  The estimate never exceeds
-the latest arrival's offset (a message cannot arrive before it was stamped).
+the least round-trip time for round trips); a straight line is fitted (Theil-Sen, robust to a bucket
+of late messages) to the last ``buckets``
+completed buckets' best samples, so a clock that runs at a slightly different rate (a skew, or
+a simulation not quite in real time) is followed, and a delay spike is never the estimate.  With
+fewer than three completed buckets the estimate is the best sample so far.  From the newest
+bucket's best arrival on, an arrival estimate never exceeds its offset (a message cannot arrive
+before it was stamped).
 
 Jumps: a sample whose stamp is more than ``jump`` seconds before the previous one (a reboot:
 ``time_boot_ms`` restarts at 0), or whose offset is more than ``jump`` below the estimate (the
@@ -38,6 +40,7 @@ from __future__ import annotations
 
 import collections
 import math
+import statistics
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -112,7 +115,7 @@ class OffsetFilter:
             maxlen=self.settings.buckets)
         self._fit: tuple[float, float, float] | None = None  # (t0, a, b): offset = a + b (t - t0)
         self._last_stamp = math.nan
-        self._last_offset = math.nan  # the latest arrival's offset (an upper bound of the estimate)
+        self._one_way = True
         self._above = 0
 
     @property
@@ -134,8 +137,9 @@ class OffsetFilter:
         else:
             t0, a, b = self._fit
             est = a + b * (local - t0)
-        if math.isfinite(self._last_offset):
-            est = min(est, self._last_offset)
+        newest = self._buckets[-1]
+        if self._one_way and local >= newest[1]:  # a message cannot arrive before it was stamped
+            est = min(est, newest[2])
         return est
 
     def add(self, local: float, offset: float, stamp: float, cost: float | None = None) -> bool:
@@ -167,8 +171,7 @@ class OffsetFilter:
         self.samples += 1
         self._last_stamp = stamp
         one_way = cost is None
-        if one_way:
-            self._last_offset = offset
+        self._one_way = one_way
         rank = offset if one_way else float(cost)  # type: ignore[arg-type]
         index = math.floor(local / st.bucket)
         if self._buckets and self._buckets[-1][0] == index:
@@ -180,17 +183,18 @@ class OffsetFilter:
         return jumped
 
     def _refit(self) -> None:
-        pts = list(self._buckets)
+        """A robust line (Theil-Sen: the median of the pairwise slopes, the median intercept) through the
+        best samples of the completed buckets (the filling one left out: its best sample is not settled
+        yet), so that a bucket of late messages does not tilt it."""
+        pts = list(self._buckets)[:-1]
         if len(pts) < MIN_FIT_BUCKETS:
             self._fit = None
             return
-        n = len(pts)
-        t0 = sum(p[1] for p in pts) / n
-        o0 = sum(p[2] for p in pts) / n
-        sxx = sum((p[1] - t0) ** 2 for p in pts)
-        sxy = sum((p[1] - t0) * (p[2] - o0) for p in pts)
-        b = sxy / sxx if sxx > 0.0 else 0.0
-        self._fit = (t0, o0, b)
+        slopes = [(q[2] - p[2]) / (q[1] - p[1]) for i, p in enumerate(pts) for q in pts[i + 1:] if q[1] > p[1]]
+        b = statistics.median(slopes) if slopes else 0.0
+        t0 = pts[-1][1]
+        a = statistics.median(p[2] - b * (p[1] - t0) for p in pts)
+        self._fit = (t0, a, b)
 
 
 class VehicleClock:
