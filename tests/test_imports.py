@@ -46,6 +46,15 @@ def test_runtime_does_not_import_the_build_side() -> None:
     assert _loaded_after("from lodwlib import _parallel; list(_parallel.parallel_map(abs, [(-1,)]))") == ["joblib"]
 
 
+def test_the_mavlink_side_loads_pymavlink_only_to_connect() -> None:
+    """``import lodwlib`` (and the MAVLink modules themselves) never load pymavlink: it is an extra
+    (``lodwlib[mavlink]``), imported when ``lodw fly`` opens a link."""
+    code = ("import json, sys\nimport lodwlib, lodwlib.mavlink, lodwlib.mavlink.bridge, lodwlib.mavlink.clock\n"
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'pymavlink')))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=ROOT)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
 def test_every_export_resolves_and_is_listed() -> None:
     """Every name of ``__all__`` (the lazy ones included) is its defining module's object, and in ``dir``."""
     import lodwlib
