@@ -56,6 +56,11 @@ class VehicleSetup:
     stop_state_after: float = math.inf  # s after the start: no more LOCAL_POSITION_NED / ATTITUDE_QUATERNION
     nan_after: float = math.inf  # s after the start: LOCAL_POSITION_NED carries a NaN
     garbage: bool = False  # interleave random bytes
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ENU; the vehicle moves at it from `position`
+    clock_rate: float = 1.0  # the vehicle's clock runs this fast relative to the wall clock
+    reboot_after: float = math.inf  # s after the start: the boot clock restarts at 0
+    odometry: bool = False  # ODOMETRY (local NED pose, body FRD velocity) instead of LOCAL_POSITION_NED + attitude
+    epoch_detections: bool = False  # LANDING_TARGET stamped with Unix epoch time
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -90,7 +95,10 @@ class FakeVehicle(threading.Thread):
 
     def boot(self, now: float) -> float:
         """The vehicle's clock (s) at local time ``now``."""
-        return now - self.t0 + self.setup.clock_offset
+        el = now - self.t0
+        if el >= self.setup.reboot_after:
+            return (el - self.setup.reboot_after) * self.setup.clock_rate
+        return el * self.setup.clock_rate + self.setup.clock_offset
 
     def messages(self, kind: str) -> list[tuple[float, Any]]:
         return [(t, m) for t, m in self.received if m.get_type() == kind]
@@ -121,13 +129,11 @@ class FakeVehicle(threading.Thread):
             if el >= next_state:
                 next_state += 1.0 / s.state_rate
                 if el < s.stop_state_after:
-                    ms = int(boot * 1000.0)
-                    x = float("nan") if el >= s.nan_after else float(p_ned[0])
-                    mav.local_position_ned_send(ms, x, float(p_ned[1]), float(p_ned[2]), 0.0, 0.0, 0.0)
-                    mav.attitude_quaternion_send(ms, *[float(v) for v in q_ned], 0.0, 0.0, 0.0)
+                    self._send_state(boot, el, p_ned, q_ned)
             if el >= next_det:
                 next_det += 1.0 / s.detection_rate
-                mav.landing_target_send(int(boot * 1e6), 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, float(lt_p[0]),
+                usec = int(time.time() * 1e6) if s.epoch_detections else int(boot * 1e6)
+                mav.landing_target_send(usec, 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, float(lt_p[0]),
                                         float(lt_p[1]), float(lt_p[2]), [float(v) for v in lt_q], 0, 1)
             if s.garbage:
                 self.conn.write(self._rng.integers(0, 256, 40, dtype=np.uint8).tobytes())
@@ -144,3 +150,22 @@ class FakeVehicle(threading.Thread):
                 if m.get_type() == "TIMESYNC" and m.tc1 == 0 and s.answer_timesync:
                     mav.timesync_send(int(self.boot(time.monotonic()) * 1e9), m.ts1)
             self.conn.select(0.002)
+
+    def _send_state(self, boot: float, el: float, p_ned: np.ndarray, q_ned: np.ndarray) -> None:
+        s = self.setup
+        mav = self.conn.mav
+        v_ned = enu_to_ned(s.velocity)
+        p = p_ned + v_ned * (el * s.clock_rate)
+        x = float("nan") if el >= s.nan_after else float(p[0])
+        if s.odometry:
+            from lodwlib.attitude import quaternion_to_matrix
+
+            R = quaternion_to_matrix(np.array([q_ned[1], q_ned[2], q_ned[3], q_ned[0]]))  # FRD -> NED
+            v_frd = R.T @ v_ned
+            nan21 = [float("nan")] * 21
+            mav.odometry_send(int(boot * 1e6), 1, 12, x, float(p[1]), float(p[2]), [float(v) for v in q_ned],
+                              *[float(v) for v in v_frd], 0.0, 0.0, 0.0, nan21, nan21)
+            return
+        ms = int(boot * 1000.0)
+        mav.local_position_ned_send(ms, x, float(p[1]), float(p[2]), *[float(v) for v in v_ned])
+        mav.attitude_quaternion_send(ms, *[float(v) for v in q_ned], 0.0, 0.0, 0.0)

@@ -238,6 +238,54 @@ def test_engages_after_armed_and_offboard_and_commands_only_when_asked(library: 
     assert mode and all((m.param1, m.param2) == (1.0, 6.0) for m in mode)
 
 
+def test_odometry_body_frd_velocity_is_converted(library: Library) -> None:
+    """ODOMETRY's velocity is in its child frame, BODY_FRD on PX4: the bridge hands the controller the
+    local (ENU) velocity, here a yawed vehicle moving diagonally."""
+    v = (0.6, 0.8, 0.3)
+    res, _ = _fly(library, VehicleSetup(odometry=True, velocity=v, yaw=math.radians(30.0), stop_state_after=2.0))
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
+    vel = res.samples["velocity"]
+    assert vel.shape[0] > 20 and np.allclose(vel, v, atol=1e-5)
+    p = res.samples["position"]
+    t = res.samples["t_vehicle"]
+    assert np.allclose(np.diff(p, axis=0), np.outer(np.diff(t), v), atol=1e-4)  # the same motion
+
+
+@pytest.mark.parametrize("rate", [0.5, 2.0])
+def test_a_vehicle_clock_at_another_rate(library: Library, rate: float) -> None:
+    """A vehicle whose clock runs at half or twice the wall clock (a simulation, lockstep or slow): the
+    controller runs on the vehicle's clock, so nothing stales or jumps, and the rate is measured."""
+    res, _ = _fly(library, VehicleSetup(clock_rate=rate, stop_state_after=3.0, velocity=(0.0, 1.0, 0.0)))
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
+    assert res.clock["jumps"] == 0 and res.clock["rate"] == pytest.approx(rate, rel=0.05)
+    s = res.samples
+    assert set(s["stage"]) == {"follow"}
+    # detections are stamped on the same clock as the states they arrived with
+    has = np.isfinite(s["detection_time"])
+    assert has.sum() > 10
+    assert np.all(np.abs(s["detection_time"][has] - s["t_vehicle"][has]) < 0.1 * rate)
+    # the schedule is on the vehicle's clock: about one compute per control period of it
+    steps = np.diff(s["t_vehicle"])
+    assert np.median(steps) == pytest.approx(1.0 / 30.0, abs=0.5 / 50.0 * rate + 0.002)
+
+
+def test_epoch_stamped_detections_are_mapped(library: Library) -> None:
+    res, _ = _fly(library, VehicleSetup(epoch_detections=True, stop_state_after=2.5))
+    assert res.reason.startswith("vehicle state stale"), res.reason
+    s = res.samples
+    has = np.isfinite(s["detection_time"])
+    assert has.sum() > 10
+    # Unix time mapped through the local clock onto the vehicle's: within the loop's jitter of the state
+    assert np.all(np.abs(s["detection_time"][has] - s["t_vehicle"][has]) < 0.05)
+    assert "waiting" not in s["reason"][-1]
+
+
+def test_a_reboot_fails_safe(library: Library) -> None:
+    res, _ = _fly(library, VehicleSetup(reboot_after=2.0))
+    assert res.exit_code == B.EXIT_FAILSAFE
+    assert res.reason.startswith("the vehicle's clock went back by 123") and res.reason.endswith("(a reboot?)")
+
+
 # ---------------------------------------------------------------------- failsafes (in-process)
 
 def test_connect_timeout_without_a_vehicle(library: Library) -> None:

@@ -14,7 +14,7 @@ wait bounded (``select`` with a timeout, never a blocking read):
   :data:`COMPUTE_SLACK`) one :meth:`~lodwlib.PerchingController.update` with the detections that arrived
   (LANDING_TARGET), and its setpoint sent as SET_ATTITUDE_TARGET; when no new state comes for a
   control period (local clock), the last setpoint is sent again, re-stamped.  HEARTBEAT
-  (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz, TIMESYNC requests at 1 Hz (and the vehicle's answered).
+  (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz, TIMESYNC requests at 2 Hz (and the vehicle's answered).
   The perch is engaged ``engage_after`` seconds (vehicle clock) after the vehicle first reports
   armed and OFFBOARD; before that the controller FOLLOWs the surface (a level hover until the
   first detection).  The bridge never arms or switches modes unless asked (``arm``, ``offboard``).
@@ -109,6 +109,8 @@ EPOCH_USEC: int = 10**15
 MAX_MESSAGES_PER_POLL: int = 2000
 #: A quaternion whose norm is further than this from 1 is invalid.
 QUATERNION_TOL: float = 0.1
+#: TIMESYNC requests are sent this often once flying (s; ten a second while connecting).
+TIMESYNC_PERIOD: float = 0.5
 #: Longest single wait of the loop (s).
 MAX_WAIT: float = 0.02
 
@@ -681,6 +683,7 @@ class Bridge:
         row["velocity"].append(s.velocity)
         row["attitude"].append(self._attitude)
         row["detections"].append(len(dets))
+        row["detection_time"].append(dets[-1].time if dets else math.nan)
         row["stage"].append(str(sp.stage))
         row["reason"].append(sp.reason)
         row["thrust"].append(sp.thrust)
@@ -760,7 +763,7 @@ class Bridge:
             self._safe_send(lambda: mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
                                                        MAV_STATE_ACTIVE))
             self.counts["heartbeats"] += 1
-        ts_period = 0.1 if self.controller is None else 1.0
+        ts_period = 0.1 if self.controller is None else TIMESYNC_PERIOD
         if now - self._last_timesync_sent >= ts_period:
             self._last_timesync_sent = now
             ts1 = int(now * 1e9) + 1
@@ -1044,7 +1047,8 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
     Columns (group ``fly``): ``t_local`` (s since the start, local clock), ``t_vehicle`` (the state's
     stamp, s, vehicle clock), ``latency`` (s, the state's age when computed, as the clock mapping
     measures it), ``position``, ``velocity`` ``(n, 3)`` (ENU), ``attitude`` ``(n, 4)`` (``[x, y, z, w]``
-    FLU -> ENU), ``detections`` (how many arrived for the cycle), ``stage``, ``reason``, ``thrust`` (N),
+    FLU -> ENU), ``detections`` (how many arrived for the cycle), ``detection_time`` (the last one's capture
+    time, vehicle clock; NaN without one), ``stage``, ``reason``, ``thrust`` (N),
     ``setpoint_attitude`` ``(n, 4)``, ``setpoint_body_rate`` ``(n, 3)`` (FLU), and what was sent:
     ``type_mask``, ``q_ned`` ``(n, 4)`` (``[w, x, y, z]`` FRD -> NED), ``rate_frd`` ``(n, 3)``,
     ``thrust_normalised``; ``engaged``.  Root attributes: the settings, exit code, reason, clock and
@@ -1058,7 +1062,8 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
     shapes = {"position": (0, 3), "velocity": (0, 3), "attitude": (0, 4), "setpoint_attitude": (0, 4),
               "setpoint_body_rate": (0, 3), "q_ned": (0, 4), "rate_frd": (0, 3)}
     cols: dict[str, np.ndarray] = {}
-    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "attitude", "detections", "stage",
+    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "attitude", "detections",
+                 "detection_time", "stage",
                  "reason", "thrust", "setpoint_attitude", "setpoint_body_rate", "type_mask", "q_ned", "rate_frd",
                  "thrust_normalised", "engaged"):
         if n:

@@ -21,7 +21,7 @@ the least round-trip time for round trips); a straight line is fitted (Theil-Sen
 of late messages) to the last ``buckets``
 completed buckets' best samples, so a clock that runs at a slightly different rate (a skew, or
 a simulation not quite in real time) is followed, and a delay spike is never the estimate.  With
-fewer than three completed buckets the estimate is the best sample so far.  From the newest
+fewer than three completed buckets the estimate is the newest bucket's best sample.  From the newest
 bucket's best arrival on, an arrival estimate never exceeds its offset (a message cannot arrive
 before it was stamped).
 
@@ -124,6 +124,11 @@ class OffsetFilter:
         return bool(self._buckets)
 
     @property
+    def fitted(self) -> bool:
+        """Whether a line is fitted (enough completed buckets)."""
+        return self._fit is not None
+
+    @property
     def skew(self) -> float:
         """``d offset / d local`` (s/s) of the fitted line (0 without one): the remote clock runs at ``1 - skew``."""
         return self._fit[2] if self._fit is not None else 0.0
@@ -132,8 +137,8 @@ class OffsetFilter:
         """The estimated offset (s) at local time ``local`` (s); NaN before the first sample."""
         if not self._buckets:
             return math.nan
-        if self._fit is None:
-            est = min(self._buckets, key=lambda b: b[3])[2]
+        if self._fit is None:  # the newest bucket's best sample (the clock may drift)
+            est = self._buckets[-1][2]
         else:
             t0, a, b = self._fit
             est = a + b * (local - t0)
@@ -259,8 +264,9 @@ class VehicleClock:
         return local - self.to_local(stamp, local)
 
     def rate(self) -> float:
-        """The remote clock's rate relative to the local one (1: the same), from the active filter's fit."""
-        f = self.round_trips if self.round_trips.ready and math.isfinite(self.last_rtt) else self.arrivals
+        """The remote clock's rate relative to the local one: from the round trips' line, else the arrivals'
+        (1 before either has one)."""
+        f = self.round_trips if self.round_trips.fitted else self.arrivals
         return 1.0 - f.skew
 
     @property
