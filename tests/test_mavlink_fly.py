@@ -222,10 +222,12 @@ def test_rate_mode_sends_body_rates(library: Library) -> None:
 
 
 def test_engages_after_armed_and_offboard_and_commands_only_when_asked(library: Library) -> None:
-    res, vehicle = _fly(library, VehicleSetup(stop_state_after=2.0), engage_after=0.3)
+    res, vehicle = _fly(library, VehicleSetup(stop_state_after=3.0), engage_after=1.0)
     assert vehicle is not None and res.engaged
     stages = list(res.samples["stage"])
     assert stages[0] == "follow" and stages[-1] != "follow"
+    engaged = res.samples["t_vehicle"][np.array(res.samples["engaged"], dtype=bool)][0]
+    assert engaged - res.samples["t_vehicle"][0] >= 0.4  # 1 s after the first report, the sync time before it
     assert not vehicle.messages("COMMAND_LONG")  # never arms or switches modes unasked
     # not armed: never engaged, and --arm / --offboard ask for it
     res, vehicle = _fly(library, VehicleSetup(stop_state_after=2.5, armed=False, offboard=False), engage_after=0.3,

@@ -52,13 +52,16 @@ none raises.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
+import io
 import logging
 import math
 import re
+import socket
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -730,7 +733,8 @@ class Bridge:
 
     def _safe_send(self, send: Callable[[], None]) -> None:
         try:
-            send()
+            with self._quiet():
+                send()
         except Exception as exc:  # noqa: BLE001 - a send error (unreachable port) is counted, not raised
             self.counts["send_errors"] += 1
             log.debug("send failed: %s", exc)
@@ -800,7 +804,24 @@ class Bridge:
             time.sleep(max(0.0, min(timeout, MAX_WAIT)))
 
     # ------------------------------------------------------------------ receive
+    @contextlib.contextmanager
+    def _quiet(self) -> Iterator[None]:
+        """pymavlink's transports print (``EOF on TCP socket``, once per read after the peer closed): their
+        output is caught, and a closed TCP link becomes a failsafe reason."""
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink):
+            yield
+        text = sink.getvalue()
+        if text:
+            self.counts["transport_messages"] += 1
+            if ("EOF" in text or "reset or closed" in text) and not self._bad:
+                self._bad = "the vehicle closed the connection"
+
     def _poll(self) -> None:
+        with self._quiet():
+            self._read()
+
+    def _read(self) -> None:
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
                 msg = self.conn.recv_msg()
@@ -1011,7 +1032,9 @@ def _open(settings: FlySettings, clock: Callable[[], float], t0: float) -> Any:
     tcp = url.startswith("tcp:")
     last = ""
     while True:
-        try:
+        previous = socket.getdefaulttimeout()
+        try:  # a TCP connect to a host that never answers would block for minutes: bounded by the timeout
+            socket.setdefaulttimeout(max(0.1, settings.connect_timeout - (clock() - t0)))
             conn = mavutil.mavlink_connection(url, source_system=settings.source_system,
                                               source_component=settings.source_component, retries=0,
                                               autoreconnect=False)
@@ -1019,11 +1042,15 @@ def _open(settings: FlySettings, clock: Callable[[], float], t0: float) -> Any:
         except (ConnectionRefusedError, ConnectionResetError, TimeoutError) as exc:
             if not tcp:
                 raise LodwError(f"cannot open {url!r}: {exc.strerror or exc}") from exc
-            last = exc.strerror or str(exc)
+            last = exc.strerror or ("no answer" if isinstance(exc, TimeoutError) else str(exc))
         except OSError as exc:
             raise LodwError(f"cannot open {url!r}: {exc.strerror or exc}") from exc
+        except ImportError as exc:  # pyserial, for a serial device
+            raise LodwError(f"cannot open {url!r}: serial links need pyserial (pip install pyserial)") from exc
         except Exception as exc:  # noqa: BLE001 - pymavlink raises what its transports raise
             raise LodwError(f"cannot open {url!r}: {type(exc).__name__}: {exc}") from exc
+        finally:
+            socket.setdefaulttimeout(previous)
         if clock() - t0 >= settings.connect_timeout:
             raise _Stop(EXIT_FAILSAFE, f"cannot connect to {url}: {last.lower()} for {settings.connect_timeout:g} s "
                                        "(--connect-timeout)", climb=False)
