@@ -169,3 +169,116 @@ class FakeVehicle(threading.Thread):
         ms = int(boot * 1000.0)
         mav.local_position_ned_send(ms, x, float(p[1]), float(p[2]), *[float(v) for v in v_ned])
         mav.attitude_quaternion_send(ms, *[float(v) for v in q_ned], 0.0, 0.0, 0.0)
+
+
+class LockstepWorld(threading.Thread):
+    """lodwlib's idealised world (``Scenario.idealised()``: the car, the sagittal plant) behind MAVLink, in lockstep.
+
+    Each step it sends the state (LOCAL_POSITION_NED, ATTITUDE_QUATERNION: PX4 armed and OFFBOARD) and a
+    detection (LANDING_TARGET) stamped with the simulation's clock, waits (at most ``wait`` s) for a
+    SET_ATTITUDE_TARGET sent after the bridge can have had that state (the bridge's clock from its TIMESYNC
+    requests: a re-send that crossed the state on the wire would add a period of delay each time), flies it
+    for one control period and judges the impact as ``run_trial`` does
+    (:data:`lodwlib.sim.scenario.SUCCESS_BOX`).  A test vehicle for the bridge's frames, not ``lodw sitl``.
+    :attr:`outcome` is ``"success"``, ``"impact outside the box: ..."``, ``"hit the ground"`` or ``""``.
+    """
+
+    def __init__(self, port: int, seed: int, hover_thrust: float = 0.4, timeout: float = 12.0,
+                 wait: float = 0.5) -> None:
+        super().__init__(daemon=True)
+        from pymavlink import mavutil
+        from pymavlink.dialects.v20 import common
+
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+        self.conn.mav = common.MAVLink(self.conn, srcSystem=1, srcComponent=1)
+        self.conn.mav.robust_parsing = True
+        self.conn.first_byte = False
+        self.seed, self.hover_thrust, self.timeout, self.wait = seed, hover_thrust, timeout, wait
+        self.outcome = ""
+        self.impact: dict[str, float] | None = None
+        self.setpoints = 0
+        self.error = ""
+        self._bridge_offset = math.inf  # our monotonic clock - the bridge's (from its TIMESYNC requests)
+
+    def run(self) -> None:
+        try:
+            self._run()
+        except Exception as exc:  # noqa: BLE001 - reported by the test
+            self.error = f"{type(exc).__name__}: {exc}"
+
+    def _run(self) -> None:
+        from lodwlib import Library
+        from lodwlib.constants import GRAVITY
+        from lodwlib.mavlink.frames import quaternion_ned_to_enu
+        from lodwlib.sim.plant import SagittalPlant, roll_heading_quaternion
+        from lodwlib.sim.scenario import SUCCESS_BOX, Scenario
+        from lodwlib.sim.world import CarWorld
+
+        sc = Scenario.idealised()
+        car = CarWorld(sc, np.random.default_rng([self.seed, 0]))
+        quad = SagittalPlant(heading=sc.heading)
+        m, u = quad.mass, car.direction
+        yaw = math.atan2(-float(u[0]), float(u[1]))
+        quad.reset(car.position + sc.start_behind * -u + np.array([0.0, 0.0, sc.start_above]), car.velocity,
+                   roll_heading_quaternion(0.0, yaw), m * GRAVITY)
+        l = Library.open().spec.scan.contact_offset  # noqa: E741
+        mav = self.conn.mav
+        t = 0.0
+        st = quad.state()
+        prev_d = float((st.position - l * st.body_axis - car.position) @ car.normal)
+        boot = 1.0  # the vehicle's clock at t = 0
+        while t < self.timeout:
+            ms = int(round((t + boot) * 1000.0))
+            mav.heartbeat_send(2, 12, ARMED | CUSTOM, OFFBOARD_CUSTOM_MODE, 4)
+            mav.local_position_ned_send(ms, *map(float, enu_to_ned(st.position)), *map(float, enu_to_ned(st.velocity)))
+            mav.attitude_quaternion_send(ms, *map(float, quaternion_enu_to_ned(st.attitude)), 0.0, 0.0, 0.0)
+            det = car.detect(t)
+            mav.landing_target_send(int(round((t + boot) * 1e6)), 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                    *map(float, enu_to_ned(det.position)),
+                                    [float(v) for v in landing_target_quaternion(det.normal)], 0, 1)
+            sent = time.monotonic()
+            sp = None
+            deadline = sent + self.wait
+            while sp is None and time.monotonic() < deadline:
+                msg = self.conn.recv_match(blocking=True, timeout=0.02)
+                if msg is None:
+                    continue
+                if msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
+                    # the bridge's clock (its ts1 and time_boot_ms): offset = least (our time - its time)
+                    self._bridge_offset = min(self._bridge_offset, time.monotonic() - msg.ts1 * 1e-9)
+                    mav.timesync_send(int((t + boot) * 1e9), msg.ts1)
+                elif msg.get_type() == "SET_ATTITUDE_TARGET":
+                    # lockstep: the answer to this state, not a re-send the bridge made before it had it
+                    if msg.time_boot_ms * 1e-3 + 0.002 >= sent - self._bridge_offset:
+                        sp = msg
+            if sp is None:
+                if self.setpoints:
+                    return  # the bridge stopped
+                continue
+            self.setpoints += 1
+            attitude = quaternion_ned_to_enu(np.array(sp.q, dtype=float))
+            thrust = sp.thrust / self.hover_thrust * m * GRAVITY
+            car.redraw()
+            for _ in range(sc.substeps):
+                car.advance(sc.dt)
+                quad.step(thrust, attitude, sc.dt, np.zeros(3))
+                t += sc.dt
+                st = quad.state()
+                rel = st.position - l * st.body_axis - car.position
+                d = float(rel @ car.normal)
+                if st.position[2] <= 0.0:
+                    self.outcome = "hit the ground"
+                    return
+                if d <= 0.0 < prev_d:
+                    v_rel = st.velocity - car.velocity
+                    self.impact = {"p_ry": float(rel @ car.tangent), "v_r_tau": float(v_rel @ car.tangent),
+                                   "v_rn": float(v_rel @ car.normal),
+                                   "phi_error": float(st.plane_angle(u) - sc.inclination)}
+                    bad = [k for k, (lo, hi) in SUCCESS_BOX.items() if not lo <= self.impact[k] <= hi]
+                    self.outcome = "success" if not bad else "impact outside the box: " + ", ".join(bad)
+                    return
+                prev_d = d
+
+    def stop(self) -> None:
+        self.join(timeout=10.0)
+        self.conn.close()

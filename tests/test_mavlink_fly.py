@@ -27,7 +27,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from mavlink_vehicle import FakeVehicle, VehicleSetup, free_udp_port  # noqa: E402
+from mavlink_vehicle import FakeVehicle, LockstepWorld, VehicleSetup, free_udp_port  # noqa: E402
 from pymavlink.dialects.v20 import common  # noqa: E402
 
 from lodwlib import ControllerSettings, Library, PerchingController, Setpoint, Stage  # noqa: E402
@@ -286,6 +286,25 @@ def test_a_reboot_fails_safe(library: Library) -> None:
     res, _ = _fly(library, VehicleSetup(reboot_after=2.0))
     assert res.exit_code == B.EXIT_FAILSAFE
     assert res.reason.startswith("the vehicle's clock went back by 123") and res.reason.endswith("(a reboot?)")
+
+
+def test_closed_loop_perch_through_the_bridge(library: Library) -> None:
+    """The idealised world (car, sagittal plant) behind MAVLink in lockstep: flown through the bridge, every
+    frame and the thrust normalisation in the loop, it perches inside the paper's box.  The world stops at
+    the impact, so the bridge, still in the attitude stage, ends on a stale state (exit 3)."""
+    port = free_udp_port()
+    world = LockstepWorld(port, seed=1, hover_thrust=0.4, wait=5.0)
+    # a generous stale timeout: two threads of one process on a loaded CI machine (the point here is the loop)
+    bridge = B.Bridge(_settings(port, engage_after=3.0, time_budget=None, hover_thrust=0.4, duration=40.0,
+                                stale_timeout=1.0), library=library)
+    world.start()
+    try:
+        res = bridge.run()
+    finally:
+        world.stop()
+    assert world.outcome == "success", (world.outcome, world.error, world.setpoints, world.impact, res.reason)
+    assert res.engaged and "attitude" in set(res.samples["stage"])
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale")
 
 
 # ---------------------------------------------------------------------- failsafes (in-process)

@@ -19,7 +19,8 @@ wait bounded (``select`` with a timeout, never a blocking read):
   armed and OFFBOARD; before that the controller FOLLOWs the surface (a level hover until the
   first detection).  The bridge never arms or switches modes unless asked (``arm``, ``offboard``).
 * **failsafe** (exit 3): the vehicle state or the detections stale for more than
-  ``stale_timeout`` (local clock: no new message for that long), a NaN or an invalid quaternion
+  ``stale_timeout`` (local clock: no new message for that long while the bridge listens: the time
+  a control cycle spends computing is not counted), a NaN or an invalid quaternion
   in them, the controller's ABORT, the vehicle leaving OFFBOARD or disarming during the perch,
   its clock going back (a reboot), or ``duration`` reached: a level climb setpoint
   (``climb_accel`` above hover) for ``climb_time``, then the stream stops, so that PX4's
@@ -668,6 +669,14 @@ class Bridge:
             c.estimator.update(early)
         sp = c.update(t, s.position, s.velocity, self._attitude, dets[-1] if dets else None,
                       body_rate=self._body_rate)
+        busy = self.now() - now
+        # the time spent computing, not listening, does not count towards staleness (a lockstep vehicle
+        # sends its next state only once it has the setpoint); a cycle that long is a warning of its own
+        self._last_state_arrival += busy
+        self._last_detection_arrival += busy
+        if busy > self.settings.stale_timeout:
+            self._warn_once("slow", f"a control cycle took {busy:.2f} s, longer than --stale-timeout "
+                                    f"{self.settings.stale_timeout:g} s (the planner's --time-budget bounds it)")
         self._last_sp = sp
         if sp.stage == Stage.ABORT:
             raise _Stop(EXIT_FAILSAFE, f"controller {sp.reason}")
