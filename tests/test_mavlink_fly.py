@@ -403,6 +403,19 @@ def test_cli_bad_input_is_one_line_exit_2() -> None:
         assert line.startswith("lodw: error: ") and needle in line, line
 
 
+def test_cli_config_tables(tmp_path: pathlib.Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nope]\nx = 1\n")
+    delays = tmp_path / "delays.toml"
+    delays.write_text("[controller]\nstate_latency = 0.02\n")
+    for path, needle in ((bad, "unknown table(s) ['nope']"), (delays, "--state-latency")):
+        code, out, err = _finish(_lodw("fly", "--connect", "udpin:127.0.0.1:14540", "--mass", "1", "--config",
+                                       str(path)))
+        assert code == 2
+        line = _one_line(err)
+        assert line.startswith("lodw: error: ") and needle in line, line
+
+
 def test_cli_without_pymavlink_says_how_to_install() -> None:
     code = "import sys; sys.modules['pymavlink'] = None; from cli.main import cli; cli(prog_name='lodw')"
     r = subprocess.run([sys.executable, "-c", code, "fly", "--connect", "udpin:127.0.0.1:14540", "--mass", "1"],

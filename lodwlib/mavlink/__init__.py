@@ -3,7 +3,9 @@ bridge and a MAVLink test vehicle.
 
 :mod:`lodwlib.mavlink.frames` is pure numpy (no pymavlink): lodwlib works in ENU / FLU with
 scalar-last quaternions, MAVLink in NED / FRD with scalar-first ones; that module is the one
-place that converts.  See ``docs/mavlink.md``.
+place that converts.  :mod:`lodwlib.mavlink.clock` maps the vehicle's clock to the bridge's (pure);
+:mod:`lodwlib.mavlink.bridge` is ``lodw fly`` (it imports pymavlink only when it opens a link).  See
+``docs/mavlink.md``.
 """
 
 from __future__ import annotations
