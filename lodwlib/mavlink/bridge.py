@@ -437,7 +437,6 @@ class Bridge:
         self._heartbeat = False
         self._autopilot_component = 1
         self._armed = self._offboard = False
-        self._armed_offboard_since: float | None = None
         self._refused = ""
         self._lpn_seen = False
         self._position: _State | None = None
@@ -500,6 +499,12 @@ class Bridge:
             return self._finish(stop)
         except KeyboardInterrupt:
             return self._finish(_Stop(EXIT_INTERRUPTED, "interrupted (Ctrl-C)",
+                                      climb=self.controller is not None))
+        except Exception as exc:  # noqa: BLE001 - a bug of the bridge's own still ends in the failsafe
+            if isinstance(exc, LodwError) and self.controller is None:
+                raise  # bad input found before anything was streamed (exit 2)
+            log.debug("internal error", exc_info=True)
+            return self._finish(_Stop(EXIT_FAILSAFE, f"internal error: {type(exc).__name__}: {exc}",
                                       climb=self.controller is not None))
         finally:
             if self.conn is not None:
