@@ -391,6 +391,31 @@ def test_done_exits_zero_after_the_hold(library: Library) -> None:
     assert res.samples["stage"][-1] == "done"
 
 
+class _Broken(_ContactOnEngage):
+    """A controller that raises after a few cycles (PerchingController never does: a stand-in for a bug)."""
+
+    def update(self, t: float, *args: object, **kw: object) -> Setpoint:
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls > 10:
+            raise RuntimeError("boom")
+        return self.inner.update(t, *args, **kw)
+
+
+def test_an_internal_error_ends_in_the_failsafe(library: Library) -> None:
+    port = free_udp_port()
+    vehicle = FakeVehicle(port, VehicleSetup())
+    st = _settings(port)
+    bridge = B.Bridge(st, library=library,
+                      controller_factory=lambda cs: _Broken(PerchingController(st.mass, library=library, settings=cs)))
+    vehicle.start()
+    try:
+        res = bridge.run()
+    finally:
+        vehicle.stop()
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason == "internal error: RuntimeError: boom"
+    assert res.counts.get("climb_setpoints", 0) > 0
+
+
 # ---------------------------------------------------------------------- the CLI (subprocesses)
 
 def test_cli_bad_input_is_one_line_exit_2() -> None:
