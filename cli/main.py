@@ -735,10 +735,10 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
 _FLY_TABLES = ("controller", "planner", "estimator", "clock")
 
 
-def _fly_config(path: str | None) -> dict[str, Any]:
-    """``lodw fly --config``'s settings objects by table (absent tables: not in the dict)."""
+def _fly_config(path: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``lodw fly --config``'s settings objects by table (absent tables: not in the dict), and the raw tables."""
     if path is None:
-        return {}
+        return {}, {}
     from lodwlib.config import read_toml
     from lodwlib.estimator import EstimatorSettings
     from lodwlib.mavlink.clock import ClockSettings
@@ -758,7 +758,7 @@ def _fly_config(path: str | None) -> dict[str, Any]:
             raise click.BadParameter("give the delays as --state-latency / --actuation-delay, not in [controller]",
                                      param_hint="'--config'")
         out[key] = classes[key].from_dict(body)
-    return out
+    return out, raw
 
 
 @cli.command()
@@ -797,7 +797,8 @@ def _fly_config(path: str | None) -> dict[str, Any]:
 @click.option("--source-component", type=int, default=191, show_default=True,
               help="The bridge's own component id (191: MAV_COMP_ID_ONBOARD_COMPUTER).")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
-              help="TOML file: [controller], [planner], [estimator], [clock] tables.")
+              help="TOML file: [controller], [planner], [estimator], [clock] tables (scripts/fly_config.py writes "
+                   "those of the controller lodw sim flies).")
 def fly(url: str, mass: float, hover_thrust: float, library: str | None, method: str, engage_after: float,
         connect_timeout: float, duration: float, target_system: int, rate_mode: bool, log_out: str | None, arm: bool,
         offboard: bool, rate: float, stale_timeout: float, state_latency: float | None,
@@ -818,13 +819,15 @@ def fly(url: str, mass: float, hover_thrust: float, library: str | None, method:
 
     resolve_controller_method(method)
     _check_output(log_out, "--log")
-    tables = _fly_config(config)
+    tables, raw = _fly_config(config)
     settings = B.FlySettings(
         connect=url, mass=mass, hover_thrust=hover_thrust, library=library, method=method, engage_after=engage_after,
         connect_timeout=connect_timeout, duration=duration, target_system=target_system, rate_mode=rate_mode,
         rate=rate, stale_timeout=stale_timeout, arm=arm, offboard=offboard, source_system=source_system,
         source_component=source_component, state_latency=state_latency, actuation_delay=actuation_delay,
         time_budget=None if time_budget == 0.0 else time_budget)
+    if "planner" in tables and "time_budget" not in raw["planner"]:  # --time-budget, unless the table sets it
+        tables["planner"] = tables["planner"].replace(time_budget=settings.time_budget)
     try:
         bridge = B.Bridge(settings, controller_settings=tables.get("controller"),
                           planner_settings=tables.get("planner"), estimator_settings=tables.get("estimator"),
