@@ -60,6 +60,8 @@ class VehicleSetup:
     clock_rate: float = 1.0  # the vehicle's clock runs this fast relative to the wall clock
     reboot_after: float = math.inf  # s after the start: the boot clock restarts at 0
     odometry: bool = False  # ODOMETRY (local NED pose, body FRD velocity) instead of LOCAL_POSITION_NED + attitude
+    covariance: bool = False  # LOCAL_POSITION_NED_COV (with `acceleration`) instead of LOCAL_POSITION_NED
+    acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ENU, sent only in LOCAL_POSITION_NED_COV
     epoch_detections: bool = False  # LANDING_TARGET stamped with Unix epoch time
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -167,7 +169,11 @@ class FakeVehicle(threading.Thread):
                               *[float(v) for v in v_frd], 0.0, 0.0, 0.0, nan21, nan21)
             return
         ms = int(boot * 1000.0)
-        mav.local_position_ned_send(ms, x, float(p[1]), float(p[2]), *[float(v) for v in v_ned])
+        if s.covariance:
+            mav.local_position_ned_cov_send(int(boot * 1e6), 0, x, float(p[1]), float(p[2]), *[float(v) for v in v_ned],
+                                            *[float(v) for v in enu_to_ned(s.acceleration)], [math.nan] * 45)
+        else:
+            mav.local_position_ned_send(ms, x, float(p[1]), float(p[2]), *[float(v) for v in v_ned])
         mav.attitude_quaternion_send(ms, *[float(v) for v in q_ned], 0.0, 0.0, 0.0)
 
 
@@ -184,7 +190,8 @@ class LockstepWorld(threading.Thread):
     """
 
     def __init__(self, port: int, seed: int, hover_thrust: float = 0.4, timeout: float = 12.0,
-                 wait: float = 0.5) -> None:
+                 wait: float = 0.5, index: int = 0, scenario: Any = None, offboard_at_start: bool = False,
+                 covariance: bool = False) -> None:
         super().__init__(daemon=True)
         from pymavlink import mavutil
         from pymavlink.dialects.v20 import common
@@ -194,6 +201,8 @@ class LockstepWorld(threading.Thread):
         self.conn.mav.robust_parsing = True
         self.conn.first_byte = False
         self.seed, self.hover_thrust, self.timeout, self.wait = seed, hover_thrust, timeout, wait
+        self.index, self.scenario, self.offboard_at_start = index, scenario, offboard_at_start
+        self.covariance = covariance  # LOCAL_POSITION_NED_COV (with the acceleration) instead of LOCAL_POSITION_NED
         self.outcome = ""
         self.impact: dict[str, float] | None = None
         self.setpoints = 0
@@ -214,8 +223,9 @@ class LockstepWorld(threading.Thread):
         from lodwlib.sim.scenario import SUCCESS_BOX, Scenario
         from lodwlib.sim.world import CarWorld
 
-        sc = Scenario.idealised()
-        car = CarWorld(sc, np.random.default_rng([self.seed, 0]))
+        sc = self.scenario if self.scenario is not None else Scenario.idealised()
+        car = CarWorld(sc, np.random.default_rng([self.seed, self.index]))
+        started = not self.offboard_at_start or abs(sc.speed) < sc.slow_speed
         quad = SagittalPlant(heading=sc.heading)
         m, u = quad.mass, car.direction
         yaw = math.atan2(-float(u[0]), float(u[1]))
@@ -229,8 +239,16 @@ class LockstepWorld(threading.Thread):
         boot = 1.0  # the vehicle's clock at t = 0
         while t < self.timeout:
             ms = int(round((t + boot) * 1000.0))
-            mav.heartbeat_send(2, 12, ARMED | CUSTOM, OFFBOARD_CUSTOM_MODE, 4)
-            mav.local_position_ned_send(ms, *map(float, enu_to_ned(st.position)), *map(float, enu_to_ned(st.velocity)))
+            # offboard_at_start: OFFBOARD (so the bridge engages, with --engage-after 0) when run_trial starts the perch
+            started = started or abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed)
+            mav.heartbeat_send(2, 12, ARMED | CUSTOM, OFFBOARD_CUSTOM_MODE if started else 3 << 16, 4)
+            if self.covariance:
+                mav.local_position_ned_cov_send(int(round((t + boot) * 1e6)), 0, *map(float, enu_to_ned(st.position)),
+                                                *map(float, enu_to_ned(st.velocity)),
+                                                *map(float, enu_to_ned(st.acceleration)), [math.nan] * 45)
+            else:
+                mav.local_position_ned_send(ms, *map(float, enu_to_ned(st.position)),
+                                            *map(float, enu_to_ned(st.velocity)))
             mav.attitude_quaternion_send(ms, *map(float, quaternion_enu_to_ned(st.attitude)), 0.0, 0.0, 0.0)
             det = car.detect(t)
             mav.landing_target_send(int(round((t + boot) * 1e6)), 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0,

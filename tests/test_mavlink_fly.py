@@ -253,6 +253,18 @@ def test_odometry_body_frd_velocity_is_converted(library: Library) -> None:
     assert np.allclose(np.diff(p, axis=0), np.outer(np.diff(t), v), atol=1e-4)  # the same motion
 
 
+def test_local_position_ned_cov_carries_the_acceleration(library: Library) -> None:
+    """LOCAL_POSITION_NED_COV (time_usec, the estimator's acceleration): the state source once seen, and
+    its acceleration (NED -> ENU) goes to the controller instead of a differenced velocity."""
+    a = (0.3, -0.2, 0.5)
+    res, _ = _fly(library, VehicleSetup(covariance=True, acceleration=a, stop_state_after=2.0))
+    assert res.reason.startswith("vehicle state stale"), res.reason
+    acc = res.samples["acceleration"]
+    assert acc.shape[0] > 20 and np.allclose(acc, a, atol=1e-6)
+    res, _ = _fly(library, VehicleSetup(stop_state_after=2.0))  # LOCAL_POSITION_NED: none
+    assert np.all(np.isnan(res.samples["acceleration"]))
+
+
 @pytest.mark.parametrize("rate", [0.5, 2.0])
 def test_a_vehicle_clock_at_another_rate(library: Library, rate: float) -> None:
     """A vehicle whose clock runs at half or twice the wall clock (a simulation, lockstep or slow): the

@@ -7,8 +7,9 @@ wait bounded (``select`` with a timeout, never a blocking read):
 
 * **connect**: open the link (``mavutil.mavlink_connection``), wait at most ``connect_timeout``
   for the vehicle's first HEARTBEAT (``target_system``; an autopilot other than PX4 is refused)
-  and its first state (LOCAL_POSITION_NED, or ODOMETRY until one arrives, and
-  ATTITUDE_QUATERNION), then up to ``sync_time`` more for TIMESYNC round trips, and build the
+  and its first state (LOCAL_POSITION_NED -- or LOCAL_POSITION_NED_COV, whose acceleration the
+  controller then gets instead of differencing the velocity, or ODOMETRY until either arrives --
+  and ATTITUDE_QUATERNION), then up to ``sync_time`` more for TIMESYNC round trips, and build the
   controller with the delays it will see (below);
 * **run**: on each new state (at most one per control period of the vehicle's clock on average,
   :data:`COMPUTE_SLACK`) one :meth:`~lodwlib.PerchingController.update` with the detections that arrived
@@ -378,6 +379,7 @@ class _State:
     stamp: float
     position: np.ndarray  # ENU
     velocity: np.ndarray  # ENU
+    acceleration: np.ndarray | None = None  # ENU (LOCAL_POSITION_NED_COV only)
 
 
 class Bridge:
@@ -439,6 +441,7 @@ class Bridge:
         self._armed = self._offboard = False
         self._refused = ""
         self._lpn_seen = False
+        self._cov_seen = False
         self._position: _State | None = None
         self._attitude: np.ndarray | None = None  # xyzw FLU -> ENU
         self._attitude_stamp = math.nan
@@ -673,7 +676,7 @@ class Bridge:
         for early in dets[:-1]:
             c.estimator.update(early)
         sp = c.update(t, s.position, s.velocity, self._attitude, dets[-1] if dets else None,
-                      body_rate=self._body_rate)
+                      body_rate=self._body_rate, acceleration=s.acceleration)
         busy = self.now() - now
         # the time spent computing, not listening, does not count towards staleness (a lockstep vehicle
         # sends its next state only once it has the setpoint); a cycle that long is a warning of its own
@@ -698,6 +701,7 @@ class Bridge:
         row["latency"].append(lat)
         row["position"].append(s.position)
         row["velocity"].append(s.velocity)
+        row["acceleration"].append(s.acceleration if s.acceleration is not None else np.full(3, math.nan))
         row["attitude"].append(self._attitude)
         row["detections"].append(len(dets))
         row["detection_time"].append(dets[-1].time if dets else math.nan)
@@ -903,8 +907,10 @@ class Bridge:
             return False
         return True
 
-    def _accept_state(self, stamp: float, p_ned: np.ndarray, v_ned: np.ndarray, now: float) -> None:
-        self._position = _State(stamp, ned_to_enu(p_ned), ned_to_enu(v_ned))
+    def _accept_state(self, stamp: float, p_ned: np.ndarray, v_ned: np.ndarray, now: float,
+                      a_ned: np.ndarray | None = None) -> None:
+        a = ned_to_enu(a_ned) if a_ned is not None and np.all(np.isfinite(a_ned)) else None
+        self._position = _State(stamp, ned_to_enu(p_ned), ned_to_enu(v_ned), a)
         self._last_state_stamp = stamp
         self._last_state_arrival = now
         self._new_state = True
@@ -913,7 +919,21 @@ class Bridge:
         if self._armed and self._offboard and not self._engaged and math.isnan(self._engage_at):
             self._engage_at = stamp + self.settings.engage_after
 
+    def _on_local_position_cov(self, msg: Any, now: float) -> None:
+        """LOCAL_POSITION_NED_COV: the state with the estimator's acceleration (NaN: none), the state source
+        once it has been seen."""
+        vals = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
+        if not np.all(np.isfinite(vals)):
+            self._bad = "NaN in LOCAL_POSITION_NED_COV"
+            return
+        stamp = msg.time_usec * 1e-6
+        self._cov_seen = True
+        if self._new_stamp(stamp, now, "LOCAL_POSITION_NED_COV"):
+            self._accept_state(stamp, vals[:3], vals[3:], now, np.array([msg.ax, msg.ay, msg.az], dtype=float))
+
     def _on_local_position(self, msg: Any, now: float) -> None:
+        if self._cov_seen:
+            return  # LOCAL_POSITION_NED_COV is the state source once it has been seen
         vals = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
         if not np.all(np.isfinite(vals)):
             self._bad = "NaN in LOCAL_POSITION_NED"
@@ -924,8 +944,8 @@ class Bridge:
             self._accept_state(stamp, vals[:3], vals[3:], now)
 
     def _on_odometry(self, msg: Any, now: float) -> None:
-        if self._lpn_seen:
-            return  # LOCAL_POSITION_NED is the state source once it has been seen
+        if self._lpn_seen or self._cov_seen:
+            return  # LOCAL_POSITION_NED(_COV) is the state source once it has been seen
         if msg.frame_id != MAV_FRAME_LOCAL_NED or msg.child_frame_id not in (MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED):
             self._warn_once("odometry", f"ODOMETRY ignored: frame_id {msg.frame_id}, child_frame_id "
                                         f"{msg.child_frame_id} (lodw fly reads MAV_FRAME_LOCAL_NED with a "
@@ -1020,6 +1040,7 @@ class Bridge:
 _HANDLERS: dict[str, Callable[[Bridge, Any, float], None]] = {
     "HEARTBEAT": Bridge._on_heartbeat,
     "LOCAL_POSITION_NED": Bridge._on_local_position,
+    "LOCAL_POSITION_NED_COV": Bridge._on_local_position_cov,
     "ODOMETRY": Bridge._on_odometry,
     "ATTITUDE_QUATERNION": Bridge._on_attitude,
     "LANDING_TARGET": Bridge._on_landing_target,
@@ -1087,7 +1108,8 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
 
     Columns (group ``fly``): ``t_local`` (s since the start, local clock), ``t_vehicle`` (the state's
     stamp, s, vehicle clock), ``latency`` (s, the state's age when computed, as the clock mapping
-    measures it), ``position``, ``velocity`` ``(n, 3)`` (ENU), ``attitude`` ``(n, 4)`` (``[x, y, z, w]``
+    measures it), ``position``, ``velocity``, ``acceleration`` ``(n, 3)`` (ENU; the acceleration NaN
+    unless LOCAL_POSITION_NED_COV carried one), ``attitude`` ``(n, 4)`` (``[x, y, z, w]``
     FLU -> ENU), ``detections`` (how many arrived for the cycle), ``detection_time`` (the last one's capture
     time, vehicle clock; NaN without one), ``stage``, ``reason``, ``thrust`` (N),
     ``setpoint_attitude`` ``(n, 4)``, ``setpoint_body_rate`` ``(n, 3)`` (FLU), and what was sent:
@@ -1100,10 +1122,10 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
     from ..storage import write_table
 
     n = len(result.samples.get("t_local", ()))
-    shapes = {"position": (0, 3), "velocity": (0, 3), "attitude": (0, 4), "setpoint_attitude": (0, 4),
-              "setpoint_body_rate": (0, 3), "q_ned": (0, 4), "rate_frd": (0, 3)}
+    shapes = {"position": (0, 3), "velocity": (0, 3), "acceleration": (0, 3), "attitude": (0, 4),
+              "setpoint_attitude": (0, 4), "setpoint_body_rate": (0, 3), "q_ned": (0, 4), "rate_frd": (0, 3)}
     cols: dict[str, np.ndarray] = {}
-    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "attitude", "detections",
+    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "acceleration", "attitude", "detections",
                  "detection_time", "stage",
                  "reason", "thrust", "setpoint_attitude", "setpoint_body_rate", "type_mask", "q_ned", "rate_frd",
                  "thrust_normalised", "engaged"):
