@@ -119,17 +119,6 @@ def test_thrust_normalisation_and_modes() -> None:
     assert not B.is_offboard(1, (6 << 16) | (1 << 24)) or (((6 << 16) | (1 << 24)) >> 16) & 0xFF == 6
 
 
-def test_rate_command_is_the_attitude_p_loop() -> None:
-    level = np.array([0.0, 0.0, 0.0, 1.0])
-    ff = np.array([0.1, -0.2, 0.0])
-    assert np.allclose(B.rate_command(level, level, ff, 6.5, 2.8), ff)
-    a = 0.1  # the setpoint rolled by +0.1 rad about body x: a positive roll rate of gain * 0.1
-    roll = np.array([math.sin(a / 2), 0.0, 0.0, math.cos(a / 2)])
-    assert np.allclose(B.rate_command(roll, level, np.zeros(3), 6.5, 2.8), [0.65, 0.0, 0.0])
-    yaw = np.array([0.0, 0.0, math.sin(a / 2), math.cos(a / 2)])
-    assert np.allclose(B.rate_command(yaw, level, np.zeros(3), 6.5, 2.8), [0.0, 0.0, 0.28])
-
-
 @pytest.mark.parametrize("url", ["udpin:127.0.0.1:14540", "udpout:localhost:14580", "tcp:127.0.0.1:5760",
                                  "tcpin:0.0.0.0:5760", "/dev/ttyUSB0,921600", "/dev/ttyACM0"])
 def test_urls_accepted(url: str) -> None:

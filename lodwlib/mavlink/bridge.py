@@ -1,8 +1,8 @@
 """``lodw fly``: the MAVLink offboard bridge between a PX4 vehicle and :class:`~lodwlib.PerchingController`.
 
 The bridge is a driver of the controller, as :func:`lodwlib.sim.trial.run_trial` is: it holds no
-control logic of its own (the one exception, ``rate_mode``'s attitude P loop, is PX4's own
-attitude controller turned into body rates, :func:`rate_command`).  One thread, one loop, every
+control logic of its own (``rate_mode`` asks the controller for body rates,
+``ControllerSettings.output = "rate"``: its own attitude loop closed at the control rate).  One thread, one loop, every
 wait bounded (``select`` with a timeout, never a blocking read):
 
 * **connect**: open the link (``mavutil.mavlink_connection``), wait at most ``connect_timeout``
@@ -70,7 +70,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .._validation import as_finite_float, as_positive_float
-from ..attitude import attitude_from_thrust, matrix_to_quaternion, quaternion_to_matrix, yaw_of
+from ..attitude import attitude_from_thrust, quaternion_to_matrix, yaw_of
 from ..config import SettingsBase
 from ..constants import GRAVITY
 from ..controller import ControllerSettings, PerchingController, Setpoint, Stage
@@ -91,7 +91,7 @@ from .frames import (
 __all__ = [
     "ATTITUDE_MODE_MASK", "COMPUTE_SLACK", "EXIT_FAILSAFE", "EXIT_INTERRUPTED", "EXIT_OK", "Bridge", "FlyResult",
     "FlySettings", "RATE_MODE_MASK", "check_url", "fly", "is_armed", "is_offboard", "normalised_thrust",
-    "rate_command", "write_fly_log",
+    "write_fly_log",
 ]
 
 log = logging.getLogger(__name__)
@@ -176,24 +176,6 @@ def normalised_thrust(thrust: float, mass: float, hover_thrust: float) -> float:
     return min(max(u, 0.0), 1.0) if math.isfinite(u) else math.nan
 
 
-def rate_command(q_sp: np.ndarray, q_meas: np.ndarray, rate_ff: np.ndarray, gain: float,
-                 yaw_gain: float) -> np.ndarray:
-    """Body rates (rad/s, FLU) that turn ``q_meas`` to ``q_sp`` (both ``[x, y, z, w]`` FLU -> ENU), plus ``rate_ff``.
-
-    ``w = rate_ff + K e`` with ``e`` the rotation vector of ``R_meas^T R_sp`` (body axes) and ``K =
-    diag(gain, gain, yaw_gain)`` (1/s): PX4's attitude P loop (MC_ROLL_P, MC_PITCH_P, MC_YAW_P),
-    for ``rate_mode``, where PX4's own attitude loop is bypassed.
-    """
-    R = quaternion_to_matrix(np.asarray(q_meas, dtype=float)).T @ quaternion_to_matrix(np.asarray(q_sp, dtype=float))
-    qe = matrix_to_quaternion(R)
-    w = float(qe[3])
-    v = np.asarray(qe[:3], dtype=float) * (1.0 if w >= 0.0 else -1.0)
-    s = math.sqrt(float(v @ v))
-    angle = 2.0 * math.atan2(s, abs(w))
-    e = v * (angle / s) if s > 1e-12 else 2.0 * v
-    return np.asarray(rate_ff, dtype=float) + np.array([gain, gain, yaw_gain]) * e
-
-
 def _opt_float(value: Any, name: str, lo: float, hi: float) -> float | None:
     return None if value is None else as_finite_float(value, name, lo, hi)
 
@@ -254,8 +236,6 @@ class FlySettings(SettingsBase):
         building the controller.
     time_budget : s, optional
         The planner's FindTime budget (``None``: unbounded and deterministic, as ``lodw sim``).
-    rate_gain, yaw_rate_gain : 1/s
-        ``rate_mode``'s attitude P gains (PX4's MC_ROLL_P = MC_PITCH_P, MC_YAW_P defaults).
     offboard_after : s
         ``offboard``: setpoints are streamed this long before the mode switch is asked for.
     """
@@ -285,8 +265,6 @@ class FlySettings(SettingsBase):
     compute_delay: float = 0.01
     sync_time: float = 0.5
     time_budget: float | None = 0.02
-    rate_gain: float = 6.5
-    yaw_rate_gain: float = 2.8
     offboard_after: float = 1.0
 
     _table: ClassVar[str] = "fly"
@@ -304,7 +282,7 @@ class FlySettings(SettingsBase):
             raise InvalidInputError(f"method must be a string, got {self.method!r}")
         s(self, "engage_after", as_finite_float(self.engage_after, "engage_after", 0.0, 1e6))
         for name, hi in (("connect_timeout", 1e6), ("duration", 1e7), ("stale_timeout", 100.0),
-                         ("climb_time", 100.0), ("rate_gain", 100.0), ("yaw_rate_gain", 100.0)):
+                         ("climb_time", 100.0)):
             s(self, name, as_positive_float(getattr(self, name), name, hi))
         s(self, "rate", as_finite_float(self.rate, "rate", 30.0, 1000.0))
         for name, hi in (("climb_accel", 10.0), ("done_hold", 100.0), ("link_delay", 1.0), ("compute_delay", 1.0),
@@ -470,7 +448,6 @@ class Bridge:
         self._state_latency = 0.0
         self._actuation_delay = 0.0
         self._rows: dict[str, list[Any]] = collections.defaultdict(list)
-        self._ff = np.zeros(3)  # the last setpoint's feed-forward body rate (FLU)
 
     def now(self) -> float:
         """Local time since the start of :meth:`run` (s)."""
@@ -594,7 +571,8 @@ class Bridge:
         self._actuation_delay = st.actuation_delay if st.actuation_delay is not None else \
             min(1.0, st.compute_delay + uplink)
         cs = dataclasses.replace(self.controller_settings, state_latency=self._state_latency,
-                                 actuation_delay=self._actuation_delay)
+                                 actuation_delay=self._actuation_delay,
+                                 output="rate" if st.rate_mode else "attitude")
         self.controller = self.controller_factory(cs)
         ttw = self.controller.limits.thrust_to_weight
         if ttw > 1.0 / st.hover_thrust + 1e-9:
@@ -721,24 +699,15 @@ class Bridge:
         st = self.settings
         q_ned = [float(x) for x in quaternion_enu_to_ned(sp.attitude)]
         u = normalised_thrust(sp.thrust, st.mass, st.hover_thrust)
-        if st.rate_mode:
-            rate = self._rate(sp.attitude, sp.body_rate)
+        if st.rate_mode:  # the controller's rate command (its output="rate")
+            rate = [float(x) for x in body_flu_to_frd(sp.body_rate)]
             self._last_sent = (RATE_MODE_MASK, q_ned, rate, u, np.asarray(sp.attitude, dtype=float))
         else:
             self._last_sent = (ATTITUDE_MODE_MASK, q_ned, [0.0, 0.0, 0.0], u, np.asarray(sp.attitude, dtype=float))
-        self._ff = np.asarray(sp.body_rate, dtype=float)
-
-    def _rate(self, q_sp: np.ndarray, ff: np.ndarray) -> list[float]:
-        st = self.settings
-        q_meas = self._attitude if self._attitude is not None else q_sp
-        w = rate_command(q_sp, q_meas, ff, st.rate_gain, st.yaw_rate_gain)
-        return [float(x) for x in body_flu_to_frd(w)]
 
     def _send_setpoint(self, now: float, resend: bool) -> None:
         assert self._last_sent is not None
-        mask, q, rate, u, q_sp = self._last_sent
-        if resend and self.settings.rate_mode:  # the attitude error from the latest attitude
-            rate = self._rate(q_sp, self._ff)
+        mask, q, rate, u, _ = self._last_sent
         self._send_attitude_target(now, mask, q, rate, u)
         self.counts["setpoints_resent" if resend else "setpoints"] += 1
 
