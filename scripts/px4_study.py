@@ -11,11 +11,11 @@ interval and the failure reasons) and the family of paired tests, Holm-corrected
 Tune on seeds below 1000 (``--seed 0``), report on fresh ones (``--seed 1000000``)::
 
     python scripts/px4_study.py --trials 100 --seed 1000000 --jobs 2 [--wind 2] [--json FILE]
-        [--offboard-mode rate] [--config FILE.toml]
+        [--offboard-mode rate] [--trajectory-family polynomial] [--config FILE.toml]
 
 ``--config`` takes a ``lodw sim --config`` file (its scenario, and the px4 plant's vehicle and PX4
-parameters: a plant ablation such as a faster attitude loop); ``--wind`` and ``--offboard-mode``
-override its scenario.
+parameters: a plant ablation such as a faster attitude loop); ``--wind``, ``--offboard-mode`` and
+``--trajectory-family`` override its scenario.
 """
 
 from __future__ import annotations
@@ -48,9 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--json", dest="json_out", default=None)
     ap.add_argument("--offboard-mode", default=None, choices=("attitude", "rate"))
+    ap.add_argument("--trajectory-family", default=None, choices=("ruckig", "polynomial"))
     ap.add_argument("--config", default=None, help="a lodw sim --config TOML file")
     args = ap.parse_args(argv)
-    changes = {"wind": args.wind, **({"offboard_mode": args.offboard_mode} if args.offboard_mode else {})}
+    changes = {"wind": args.wind, **({"offboard_mode": args.offboard_mode} if args.offboard_mode else {}),
+               **({"trajectory_family": args.trajectory_family} if args.trajectory_family else {})}
     cfg = load_sim_config(args.config, **changes) if args.config else SimConfig(Scenario(**changes))
     sc = cfg.scenario
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
@@ -60,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
                              backend=args.backend, scheduler=args.scheduler) for m in methods}
     wall = time.perf_counter() - t0
     kind = "development" if args.seed < 1000 else "fresh (reported)"
-    extra = f", offboard {sc.offboard_mode}" + (f", config {args.config}" if args.config else "")
+    extra = f", offboard {sc.offboard_mode}, {sc.trajectory_family}"
+    extra += f", config {args.config}" if args.config else ""
     print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs\n")
     print("| method | successes | rate | Wilson 95 % | failures |")
