@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 
@@ -66,15 +67,18 @@ def main(argv: list[str] | None = None) -> int:
     extra += f", config {args.config}" if args.config else ""
     print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs\n")
-    print("| method | successes | rate | Wilson 95 % | failures |")
-    print("|---|---|---|---|---|")
+    print("| method | successes | rate | Wilson 95 % | phi_error (rad, mean +- sd) | failures |")
+    print("|---|---|---|---|---|---|")
     summaries = {}
     for m in methods:
         s = summarize(results[m])
         summaries[m] = s
         lo, hi = s["ci95"]
         fails = "; ".join(f"{k}: {v}" for k, v in s["failures_by_reason"].items())
-        print(f"| {m} | {s['successes']}/{s['trials']} | {s['success_rate']:.1%} | [{lo:.1%}, {hi:.1%}] | {fails} |")
+        phi = [r.impact["phi_error"] for r in results[m] if r.impact]  # at the plane, whatever the verdict
+        roll = f"{statistics.fmean(phi):+.3f} +- {statistics.pstdev(phi):.3f} ({len(phi)})" if phi else "-"
+        print(f"| {m} | {s['successes']}/{s['trials']} | {s['success_rate']:.1%} | [{lo:.1%}, {hi:.1%}] | {roll} | "
+              f"{fails} |")
     rows = []
     for a, b, what in TESTS:
         if a not in results or b not in results:
