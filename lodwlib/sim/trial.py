@@ -61,8 +61,8 @@ from .scenario import SUCCESS_BOX, Scenario, resolve_method
 from .sensors import Measurement, SensorModel, StateSensors, perfect_sensors
 from .world import CarWorld, TruthEstimator
 
-__all__ = ["ControllerFactory", "Measurement", "SensorFactory", "TrialLog", "TrialResult", "make_controller",
-           "make_plant", "perfect_sensors", "run_trial"]
+__all__ = ["ControllerFactory", "Measurement", "SensorFactory", "TrialLog", "TrialResult", "Verdict", "judge_step",
+           "make_controller", "make_plant", "perfect_sensors", "run_trial", "start_pose"]
 
 
 @dataclass(frozen=True)
@@ -260,14 +260,10 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     ctrl = (controller or _MethodController(label))(sc, library, quad, car)
     m = quad.mass
     phi_s = sc.inclination
-    u = car.direction
     contact_offset = library.spec.scan.contact_offset
     ground = library.spec.limits.ground_height
     dt = sc.dt
-    start_yaw = math.atan2(-float(u[0]), float(u[1]))  # body x across the track (0 at the canonical heading)
-    offset = sc.start_behind * -u + np.array([0.0, 0.0, sc.start_above])
-    start_attitude = roll_heading_quaternion(0.0, start_yaw)
-    quad.reset(car.position + offset, car.velocity, start_attitude, m * GRAVITY)
+    start_attitude = start_pose(sc, car, quad)
     t = 0.0
     started = abs(sc.speed) < sc.slow_speed
     t_start = 0.0 if started else math.nan
@@ -345,19 +341,11 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             st = quad.state()
             sensor.observe(st)
             capture()
-            if st.position[2] <= ground:
-                return _result(label, index, False, "hit the ground", None, min_tf, min_dis, solved, statuses)
-            rel = st.position - contact_offset * st.body_axis - car.position
-            d = float(rel @ car.normal)
-            if d <= 0.0 < prev_d:
-                impact = _impact(rel, d, st, car, phi_s, t - t_start)
-                if abs(impact["p_ry"]) > sc.surface_extent:
-                    return _result(label, index, False, "missed the surface", impact, min_tf, min_dis, solved,
-                                   statuses)
-                bad = [k for k, (lo, hi) in SUCCESS_BOX.items() if not lo <= impact[k] <= hi]
-                reason = "success" if not bad else "impact outside the box: " + ", ".join(bad)
-                return _result(label, index, not bad, reason, impact, min_tf, min_dis, solved, statuses)
-            prev_d = d
+            verdict, prev_d = judge_step(st, car, prev_d, contact_offset=contact_offset, ground=ground,
+                                         inclination=phi_s, surface_extent=sc.surface_extent, time=t - t_start)
+            if verdict is not None:
+                return _result(label, index, verdict.success, verdict.reason, verdict.impact, min_tf, min_dis,
+                               solved, statuses)
 
 
 @dataclass(frozen=True)
@@ -368,6 +356,77 @@ class _MethodController:
 
     def __call__(self, scenario: Scenario, library: Library, plant: Plant, world: CarWorld) -> PerchingController:
         return make_controller(self.method, scenario, library, plant, world)
+
+
+def start_pose(scenario: Scenario, car: CarWorld, plant: Plant) -> np.ndarray:
+    """Reset ``plant`` to a trial's start (level, ``start_behind`` behind and ``start_above`` above the contact point,
+    at the car's velocity, thrust ``m g``) and return its attitude ``[x, y, z, w]`` (body x across the track)."""
+    u = car.direction
+    start_yaw = math.atan2(-float(u[0]), float(u[1]))  # body x across the track (0 at the canonical heading)
+    offset = scenario.start_behind * -u + np.array([0.0, 0.0, scenario.start_above])
+    start_attitude = roll_heading_quaternion(0.0, start_yaw)
+    plant.reset(car.position + offset, car.velocity, start_attitude, plant.mass * GRAVITY)
+    return start_attitude
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """How a trial ended at an integration step (:func:`judge_step`).
+
+    Attributes
+    ----------
+    success : bool
+    reason : str
+        ``"success"``, ``"hit the ground"``, ``"missed the surface"`` or ``"impact outside the box: ..."``.
+    impact : dict or None
+        :attr:`TrialResult.impact` (``None`` when it hit the ground).
+    """
+
+    success: bool
+    reason: str
+    impact: dict | None
+
+
+def judge_step(state: PlantState, car: CarWorld, prev_distance: float, *, contact_offset: float, ground: float,
+               inclination: float, surface_extent: float, time: float) -> tuple[Verdict | None, float]:
+    """The impact test after one integration step (the module docstring): the verdict if the trial ends here.
+
+    Parameters
+    ----------
+    state : PlantState
+        The plant's true state after the step.
+    car : CarWorld
+        The world after the step.
+    prev_distance : m
+        The contact point's signed distance to the surface plane after the previous step (along the normal).
+    contact_offset, ground : m
+        The library's ``l`` and ground height.
+    inclination : rad
+        ``phi_s``.
+    surface_extent : m
+        Half length of the surface along ``Y_s`` (beyond it: missed).
+    time : s
+        The impact's time (after the start of the manoeuvre).
+
+    Returns
+    -------
+    verdict : Verdict or None
+        ``None``: the trial goes on.
+    distance : m
+        The signed distance after this step (the next call's ``prev_distance``).
+    """
+    if state.position[2] <= ground:
+        return Verdict(False, "hit the ground", None), prev_distance
+    rel = state.position - contact_offset * state.body_axis - car.position
+    d = float(rel @ car.normal)
+    if d <= 0.0 < prev_distance:
+        impact = _impact(rel, d, state, car, inclination, time)
+        if abs(impact["p_ry"]) > surface_extent:
+            return Verdict(False, "missed the surface", impact), d
+        bad = [k for k, (lo, hi) in SUCCESS_BOX.items() if not lo <= impact[k] <= hi]
+        reason = "success" if not bad else "impact outside the box: " + ", ".join(bad)
+        return Verdict(not bad, reason, impact), d
+    return None, d
 
 
 def _impact(rel: np.ndarray, d: float, st: PlantState, car: CarWorld, phi_s: float, t: float) -> dict[str, Any]:
