@@ -10,6 +10,7 @@ one line each on stderr, ``lodw: warning: ...``; the exit code is unchanged.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -601,6 +602,61 @@ def _sim_option(name: str, help_text: str, **kw: Any) -> Any:
                         show_default=default is not None, help=help_text, **kw)
 
 
+def _scenario_options(f: Any) -> Any:
+    """The scenario options of ``lodw sim`` and ``lodw sitl`` (Scenario fields, ``--state-noise``, ``--latency``)."""
+    decorators = [
+        _sim_option("inclination_deg", "Surface inclination (degrees)."),
+        _sim_option("speed", "Nominal car speed along its heading (m/s, >= 0: the car drives away from the "
+                    "quadrotor)."),
+        _sim_option("heading_deg", "The car's direction of travel, yaw from +x (degrees; 90 = along +Y)."),
+        _sim_option("yaw_rate", "The car's turn rate on a curve (rad/s; 0: straight; not on the sagittal plant)."),
+        _sim_option("height", "Contact point above the ground (m)."),
+        _sim_option("detect_noise", "Half-width of the uniform detection noise along the track and vertically (m)."),
+        _sim_option("vel_fluct_y", "Half-width of the car's frame-to-frame velocity jitter along the track (m/s)."),
+        _sim_option("vel_fluct_z", "Half-width of the car's frame-to-frame vertical velocity jitter (m/s)."),
+        _sim_option("fluct_std", "Std of the car's slowly varying speed error (Ornstein-Uhlenbeck, m/s)."),
+        _sim_option("fluct_tau", "Time constant of the car's speed error (s)."),
+        _sim_option("wind", "Mean wind with gusts (m/s), against the car's direction of travel unless "
+                    "--wind-dir-deg."),
+        _sim_option("wind_dir_deg", "Direction the wind blows towards, yaw from +x (degrees)."),
+        _sim_option("hover_thrust_error", "Half-width of the px4 plant's relative hover-thrust estimate error."),
+        _sim_option("trajectory_family", "Planner trajectories: ruckig or polynomial (minimum-jerk quintics).",
+                    type=click.Choice(["ruckig", "polynomial"])),
+        click.option("--state-noise", type=click.FloatRange(min=0.0), default=None, show_default="1",
+                     help="Scale of the state estimate's noise (1: 2 cm, 5 cm/s, 1 deg, 0.2 m/s^2; 0: exact)."),
+        click.option("--latency", type=click.FloatRange(min=0.0), default=None, show_default="1",
+                     help="Scale of the state and detection latencies and the compute delay (1: 20 ms, 50 ms, "
+                          "one period; 0: none)."),
+    ]
+    for decorator in reversed(decorators):
+        f = decorator(f)
+    return f
+
+
+def _scenario_config(config: str | None, state_noise: float | None, latency: float | None,
+                     scenario_options: dict[str, Any]) -> Any:
+    """The :class:`~lodwlib.sim.simconfig.SimConfig` of :func:`_scenario_options` (explicit options override
+    ``--config``'s; the sensor scales applied to its scenario); ``--speed`` must be >= 0."""
+    from lodwlib import sim as S
+    from lodwlib.sim.simconfig import SimConfig, load_sim_config
+
+    speed = scenario_options["speed"]
+    if not speed >= 0.0:  # NaN too
+        raise click.BadParameter(
+            f"must be >= 0 m/s, got {speed:g}: a negative speed is the car reversing towards the quadrotor's "
+            "start, and the scenario (following from behind, the success box) assumes it drives away",
+            param_hint="'--speed'")
+    ctx = click.get_current_context()
+    given = {k: v for k, v in scenario_options.items()
+             if ctx.get_parameter_source(k) not in (click.core.ParameterSource.DEFAULT, None)}
+    cfg = load_sim_config(config, **given) if config is not None else SimConfig(S.Scenario(**given))
+    if state_noise is not None or latency is not None:
+        sc = cfg.scenario.scale_sensors(1.0 if state_noise is None else state_noise,
+                                        1.0 if latency is None else latency)
+        cfg = dataclasses.replace(cfg, scenario=sc)
+    return cfg
+
+
 @cli.command()
 @click.option("--method", type=str, default="ow+tr", show_default=True,
               help="<ow|te>+<tr|tr-paper|at|at+d>, or oracle (ow = ow+at, te = te+at).")
@@ -615,26 +671,7 @@ def _sim_option(name: str, help_text: str, **kw: Any) -> Any:
               help="rotorpy and px4 (PX4's cascade on RotorPy at the rotor level) need lodwlib[rotorpy].")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
               help="TOML file: [scenario], [vehicle], [px4], [plant] tables (explicit options override it).")
-@_sim_option("inclination_deg", "Surface inclination (degrees).")
-@_sim_option("speed", "Nominal car speed along its heading (m/s, >= 0: the car drives away from the quadrotor).")
-@_sim_option("heading_deg", "The car's direction of travel, yaw from +x (degrees; 90 = along +Y).")
-@_sim_option("yaw_rate", "The car's turn rate on a curve (rad/s; 0: straight; not on the sagittal plant).")
-@_sim_option("height", "Contact point above the ground (m).")
-@_sim_option("detect_noise", "Half-width of the uniform detection noise along the track and vertically (m).")
-@_sim_option("vel_fluct_y", "Half-width of the car's frame-to-frame velocity jitter along the track (m/s).")
-@_sim_option("vel_fluct_z", "Half-width of the car's frame-to-frame vertical velocity jitter (m/s).")
-@_sim_option("fluct_std", "Std of the car's slowly varying speed error (Ornstein-Uhlenbeck, m/s).")
-@_sim_option("fluct_tau", "Time constant of the car's speed error (s).")
-@_sim_option("wind", "Mean wind with gusts (m/s), against the car's direction of travel unless --wind-dir-deg.")
-@_sim_option("wind_dir_deg", "Direction the wind blows towards, yaw from +x (degrees).")
-@_sim_option("hover_thrust_error", "Half-width of the px4 plant's relative hover-thrust estimate error.")
-@_sim_option("trajectory_family", "Planner trajectories: ruckig or polynomial (minimum-jerk quintics).",
-             type=click.Choice(["ruckig", "polynomial"]))
-@click.option("--state-noise", type=click.FloatRange(min=0.0), default=None, show_default="1",
-              help="Scale of the state estimate's noise (1: 2 cm, 5 cm/s, 1 deg, 0.2 m/s^2; 0: exact).")
-@click.option("--latency", type=click.FloatRange(min=0.0), default=None, show_default="1",
-              help="Scale of the state and detection latencies and the compute delay (1: 20 ms, 50 ms, "
-                   "one period; 0: none).")
+@_scenario_options
 @click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
               help="Library file (default: the shipped library).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
@@ -653,23 +690,11 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
     late state; late detections; a compute delay); see docs/simulation.md.
     """
     from lodwlib import sim as S
-    from lodwlib.sim.simconfig import SimConfig, load_sim_config
 
     m = S.resolve_method(method)
-    speed = scenario_options["speed"]
-    if not speed >= 0.0:  # NaN too
-        raise click.BadParameter(
-            f"must be >= 0 m/s, got {speed:g}: a negative speed is the car reversing towards the quadrotor's "
-            "start, and the scenario (following from behind, the success box) assumes it drives away",
-            param_hint="'--speed'")
+    cfg = _scenario_config(config, state_noise, latency, scenario_options)
     _check_output(log_out, "--log")
-    ctx = click.get_current_context()
-    given = {k: v for k, v in scenario_options.items()
-             if ctx.get_parameter_source(k) not in (click.core.ParameterSource.DEFAULT, None)}
-    cfg = load_sim_config(config, **given) if config is not None else SimConfig(S.Scenario(**given))
     sc = cfg.scenario
-    if state_noise is not None or latency is not None:
-        sc = sc.scale_sensors(1.0 if state_noise is None else state_noise, 1.0 if latency is None else latency)
     if plant in ("rotorpy", "px4"):
         try:
             import rotorpy  # noqa: F401
@@ -722,3 +747,55 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
     for out in (log_out, plot_out):
         if out is not None:
             click.echo(f"wrote {out}")
+
+
+@cli.command()
+@click.option("--listen", "url", type=str, required=True,
+              help="MAVLink URL as pymavlink takes it: udpout:127.0.0.1:14540 sends to a bridge listening with "
+                   "udpin:127.0.0.1:14540 (as PX4 SITL does); udpin:HOST:PORT waits for the bridge's first packet.")
+@click.option("--plant", type=click.Choice(["px4", "rotorpy", "sagittal"]), default="px4", show_default=True,
+              help="px4 and rotorpy need lodwlib[rotorpy]; the px4 plant flies the normalised thrust it receives.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="The trial's study seed.")
+@click.option("--index", type=click.IntRange(min=0), default=0, show_default=True,
+              help="The trial's index (lodw sim's trial i of --seed).")
+@click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
+              help="TOML file: [scenario], [vehicle], [px4], [plant] tables (explicit options override it).")
+@_scenario_options
+@click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
+              help="Library whose contact offset and ground height judge the impact (default: the shipped one).")
+@click.option("--realtime", is_flag=True, help="Step the world with the wall clock (default: lockstep).")
+@click.option("--drop", type=click.FloatRange(min=0.0, max=0.99), default=0.0, show_default=True,
+              help="Probability of losing each packet, both directions (seeded by the trial).")
+@click.option("--delay", type=click.FloatRange(min=0.0, max=10.0), default=0.0, show_default=True,
+              help="Hold each packet this long (s, the vehicle's clock), both directions.")
+@click.option("--step-timeout", type=click.FloatRange(min=0.0, min_open=True), default=0.25, show_default=True,
+              help="Lockstep: longest wait for a setpoint per control period (s, wall clock).")
+@click.option("--link-timeout", type=click.FloatRange(min=0.0, min_open=True), default=2.0, show_default=True,
+              help="End when no setpoint has arrived for this long (s, wall clock).")
+@click.option("--start-timeout", type=click.FloatRange(min=0.0, min_open=True), default=60.0, show_default=True,
+              help="End when no first setpoint arrives within this long (s, wall clock).")
+def sitl(url: str, plant: str, seed: int, index: int, config: str | None, state_noise: float | None,
+         latency: float | None, library: str | None, realtime: bool, drop: float, delay: float, step_timeout: float,
+         link_timeout: float, start_timeout: float, **scenario_options: Any) -> None:
+    """A MAVLink test vehicle: lodw sim's trial (--seed, --index) behind MAVLink, as PX4 presents it.
+
+    Armed from the start, OFFBOARD once it has had setpoints for 1 s and the car has reached the speed at
+    which lodw sim starts the perch (so lodw fly --engage-after 0 starts where lodw sim does).  Prints one
+    JSON line (success, reason, impact, ...) when the trial ends; a failed perch exits 0.  See docs/mavlink.md.
+    """
+    from lodwlib.sim.sitl import SitlSettings, serve
+
+    cfg = _scenario_config(config, state_noise, latency, scenario_options)
+    settings = SitlSettings(realtime=realtime, drop=drop, delay=delay, step_timeout=step_timeout,
+                            link_timeout=link_timeout, start_timeout=start_timeout)
+    if plant in ("rotorpy", "px4"):
+        try:
+            import rotorpy  # noqa: F401
+        except ImportError as exc:
+            raise LodwError(f"plant {plant!r} needs RotorPy: pip install 'lodwlib[rotorpy]'") from exc
+    try:
+        result = serve(url, cfg.scenario, seed, index, library=library, plant=plant, settings=settings, config=cfg)
+    except KeyboardInterrupt:
+        click.echo("lodw: interrupted", err=True)
+        sys.exit(130)
+    click.echo(json.dumps(result.to_dict()))

@@ -1,0 +1,696 @@
+"""A MAVLink test vehicle: a trial's world and plant behind MAVLink, as PX4 would present them (``lodw sitl``).
+
+:class:`SitlVehicle` runs trial ``(seed, index)`` of a :class:`~lodwlib.sim.scenario.Scenario` exactly as
+:func:`~lodwlib.sim.trial.run_trial` sets it up (the same car, sensor model, plant, wind and start pose, drawn
+from ``numpy.random.default_rng([seed, index])`` in the same order), but the controller is on the other end
+of a MAVLink link (``lodw fly``, or any offboard program).  pymavlink is imported here only, when a vehicle
+is served (``lodwlib[mavlink]``).
+
+**What it sends** (MAVLink 2, system 1 / component 1 by default; local NED = the world's ENU origin, converted
+by :mod:`lodwlib.mavlink.frames`):
+
+* ``HEARTBEAT``: ``MAV_TYPE_QUADROTOR``, ``MAV_AUTOPILOT_PX4``, armed (``MAV_MODE_FLAG_SAFETY_ARMED |
+  MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``); PX4's custom mode AUTO.LOITER (main mode 4, sub mode 3) until it
+  reports OFFBOARD (main mode 6 in bits 16-23).  At 1 Hz of the vehicle's clock, at once when the mode changes,
+  and every :data:`RESEND_PERIOD` of wall time while it waits for the first setpoint.
+* ``LOCAL_POSITION_NED``, ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED_COV`` (the last for its ``ax, ay,
+  az``: PX4's acceleration estimate, which :class:`~lodwlib.sim.sensors.StateSensors` models): the sensor
+  model's noisy, late state, stamped (``time_boot_ms``, ``time_usec``) with the time the true state was
+  captured, so the ``state_latency`` shows as an old stamp.  In lockstep once per control period (the very
+  measurement :func:`~lodwlib.sim.trial.run_trial`'s controller is handed, so that both see the same noise);
+  in real time at :attr:`SitlSettings.state_rate`.
+* ``LANDING_TARGET`` in ``MAV_FRAME_LOCAL_NED`` with ``position_valid = 1``: one per detection, captured at the
+  scenario's ``detection_rate`` and sent at the first control period ``detection_latency`` after its capture
+  (as :func:`~lodwlib.sim.trial.run_trial` hands it over), ``time_usec`` its capture time, ``x, y, z`` the
+  detected contact point, ``q`` (:func:`~lodwlib.mavlink.frames.landing_target_quaternion`) rotating the
+  target frame to local NED with the detected outward normal along its ``-z``.
+
+The vehicle's clock is the trial's clock plus :data:`BOOT_TIME` (its stamps are never zero).
+
+**What it flies**: ``SET_ATTITUDE_TARGET`` addressed to it (or to system/component 0), as PX4's offboard mode
+does: with the attitude-ignore bit (128) clear, the quaternion ``q`` (FRD -> NED, w first) and, unless its
+ignore bit (4) is set, the body yaw rate; with it set (rate mode) the body rates (an ignored one is zero;
+only the px4 plant flies rates, whose offboard mode follows the setpoint as PX4's does).  ``thrust`` is PX4's
+normalised collective: the plant is flown ``u m g / h`` newtons where ``h`` is its true hover thrust
+(:func:`plant_hover_thrust`; the px4 plant is built with no hover-thrust error, so it flies exactly ``u``:
+the error lives in the bridge's ``--hover-thrust``, as on a real vehicle; :func:`trial_hover_thrust` is what
+``lodw sim`` draws for the same trial).  The throttle-ignore bit (64) keeps the last thrust; ``thrust_body``
+(bit 32) is not read.  A setpoint with a non-finite or zero quaternion or thrust is ignored.  Before the first
+setpoint the vehicle hovers level (the plant is not stepped: the world waits); later it holds the last one.
+``COMMAND_LONG`` is acknowledged (``MAV_RESULT_ACCEPTED``) and otherwise ignored: the vehicle is armed from the
+start and enters OFFBOARD on its own schedule (below).
+
+**Clock.**
+
+* *Lockstep* (default): the trial's clock ``t = 0`` is the first setpoint.  Every control period the vehicle
+  sends its state, then waits (on the wall clock, at most :attr:`SitlSettings.step_timeout`; half way it
+  resends the state once) for a setpoint received after it sent the state, and steps the world by one control
+  period (``substeps`` integration steps).  Setpoints that arrived while it was stepping are stale and
+  dropped (the last is kept as the fallback); after a timed-out wait it steps with the last setpoint.  The
+  setpoint answered to the state of period ``t`` acts from ``t + compute_delay`` (rounded to the integration
+  step), as in :func:`~lodwlib.sim.trial.run_trial`, which also models the flight stack's compute delay: so
+  a bridge that answers every state is the trial's loop, bitwise the same world.
+* *Real time* (``realtime=True``): after the first setpoint the world steps with the wall clock (one
+  integration step per ``dt`` of wall time; it runs flat out to catch up when it falls behind), polls the link
+  every step and flies a setpoint from the step it arrives (the link's and the bridge's real delays are the
+  compute delay).
+
+**Start.** ``lodw sim``'s controller engages when the car first reaches ``start_speed_fraction`` of its speed
+(1.6 s into the paper's scenario).  The vehicle reports OFFBOARD at the first control period at which both
+that holds and it has had setpoints for :data:`OFFBOARD_AFTER` (1 s, PX4's requirement), and sends a
+HEARTBEAT at once: a bridge that engages at once when it sees armed + OFFBOARD (``lodw fly --engage-after
+0``) starts the perch at the same point as ``lodw sim`` (at a car slower than ``slow_speed`` ``lodw sim``
+starts at once, the vehicle after 1 s).  With ``--engage-after E`` it starts ``E`` later, the car faster.
+The impact's ``time`` and the timeout count from the OFFBOARD report.
+
+**Link faults.** ``drop`` loses each packet with that probability, in both directions; ``delay`` holds each
+packet that long (s) of the vehicle's clock, in both directions (in lockstep: an outgoing packet goes out at
+the first control period at or after its due time, a setpoint acts ``delay`` later; in real time the
+vehicle's clock is the wall clock).  Both seeded by the trial (``default_rng([seed, index, LINK_STREAM])``),
+so a faulty link is reproducible (up to the order of the bridge's own packets).
+
+**End.** At the impact, the ground or the scenario's ``timeout`` (judged by
+:func:`~lodwlib.sim.trial.judge_step`, as ``lodw sim`` judges), or when no setpoint has arrived for
+:attr:`SitlSettings.link_timeout` (``"setpoint stream lost"``; a bridge that fails safe stops streaming) or
+none at all within :attr:`SitlSettings.start_timeout` (``"no setpoints"``).  A failed perch is a result
+(:class:`SitlResult`), not an error.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .._validation import as_finite_float, as_positive_float
+from ..config import SettingsBase
+from ..constants import GRAVITY
+from ..errors import InvalidInputError
+from ..library import Library
+from ..mavlink.frames import (
+    body_flu_to_frd,
+    body_frd_to_flu,
+    enu_to_ned,
+    landing_target_quaternion,
+    quaternion_enu_to_ned,
+    quaternion_ned_to_enu,
+)
+from .plant import Plant, SagittalPlant
+from .scenario import Scenario
+from .sensors import Measurement, StateSensors
+from .simconfig import SimConfig
+from .trial import judge_step, make_plant, start_pose
+from .world import CarWorld
+
+__all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_PERIOD", "SITL_PLANTS", "SitlResult", "SitlSettings",
+           "SitlVehicle", "make_sitl_plant", "open_link", "plant_hover_thrust", "serve", "trial_hover_thrust"]
+
+#: The vehicle's clock at the trial's ``t = 0`` (s): its stamps are ``BOOT_TIME + t``.
+BOOT_TIME: float = 1.0
+#: Setpoints needed (s of the vehicle's clock) before it reports OFFBOARD (PX4 needs a setpoint stream first).
+OFFBOARD_AFTER: float = 1.0
+#: While waiting for the first setpoint the HEARTBEAT and the state are resent this often (s, wall clock).
+RESEND_PERIOD: float = 0.25
+#: The link-fault generator's third seed word (``default_rng([seed, index, LINK_STREAM])``).
+LINK_STREAM: int = 0x5171
+#: Plants the vehicle can fly.
+SITL_PLANTS = ("px4", "rotorpy", "sagittal")
+#: PX4's main modes (``custom_mode`` bits 16-23) and AUTO's LOITER sub mode (bits 24-31).
+PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_OFFBOARD, PX4_SUB_MODE_AUTO_LOITER = 4, 6, 3
+#: ``SET_ATTITUDE_TARGET`` ``type_mask`` bits.
+ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE, THROTTLE_IGNORE, ATTITUDE_IGNORE = 1, 2, 4, 64, 128
+#: A setpoint quaternion of smaller norm is ignored.
+MIN_QUATERNION_NORM: float = 1e-6
+#: Tolerance (s) on the vehicle's clock for "had setpoints for OFFBOARD_AFTER" (t accumulates dt).
+CLOCK_TOLERANCE: float = 1e-9
+
+
+@dataclass(frozen=True)
+class SitlSettings(SettingsBase):
+    """How the vehicle runs its clock and its link.
+
+    Parameters
+    ----------
+    realtime : bool
+        Step the world with the wall clock instead of in lockstep with the setpoints.
+    drop : -
+        Probability of losing each packet, both directions, in ``[0, 1)``.
+    delay : s
+        Each packet is held this long (vehicle clock), both directions.
+    step_timeout : s
+        Lockstep: the longest wall-clock wait for a setpoint per control period (then the last one is flown).
+    link_timeout : s
+        No setpoint for this long (wall clock) ends the run (``"setpoint stream lost"``).
+    start_timeout : s
+        No first setpoint within this long (wall clock) ends the run (``"no setpoints"``).
+    state_rate : Hz
+        Real time: the rate of the state messages (lockstep sends one per control period).
+    system_id, component_id : int
+        The vehicle's MAVLink ids (1, 1: PX4's autopilot).
+    """
+
+    realtime: bool = False
+    drop: float = 0.0
+    delay: float = 0.0
+    step_timeout: float = 0.25
+    link_timeout: float = 2.0
+    start_timeout: float = 60.0
+    state_rate: float = 50.0
+    system_id: int = 1
+    component_id: int = 1
+
+    _table: ClassVar[str] = "sitl"
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if not isinstance(self.realtime, bool):
+            raise InvalidInputError(f"realtime must be a bool, got {self.realtime!r}")
+        s(self, "drop", as_finite_float(self.drop, "drop", 0.0, 0.99))
+        s(self, "delay", as_finite_float(self.delay, "delay", 0.0, 10.0))
+        s(self, "step_timeout", as_positive_float(self.step_timeout, "step_timeout", 60.0))
+        s(self, "link_timeout", as_positive_float(self.link_timeout, "link_timeout", 3600.0))
+        s(self, "start_timeout", as_positive_float(self.start_timeout, "start_timeout", 3600.0))
+        s(self, "state_rate", as_positive_float(self.state_rate, "state_rate", 1000.0))
+        for name in ("system_id", "component_id"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+                raise InvalidInputError(f"{name} must be an integer in [1, 255], got {v!r}")
+
+
+@dataclass(frozen=True)
+class SitlResult:
+    """The outcome of a served trial (:meth:`to_dict` is ``lodw sitl``'s JSON line).
+
+    Attributes
+    ----------
+    success : bool
+    reason : str
+        As :attr:`~lodwlib.sim.trial.TrialResult.reason`, or ``"timeout"``, ``"setpoint stream lost"``,
+        ``"no setpoints"``.
+    impact : dict or None
+        As :attr:`~lodwlib.sim.trial.TrialResult.impact` (``time`` from the OFFBOARD report).
+    seed, index : int
+        The trial.
+    plant : str
+    hover_thrust : -
+        The plant's true normalised hover thrust (what a bridge's ``--hover-thrust`` should be).
+    offboard_time : s or None
+        When the vehicle reported OFFBOARD (trial clock).
+    sim_time : s
+        The trial clock at the end.
+    setpoints, ignored, missed : int
+        Setpoints flown, ignored (malformed or not flyable), and control periods that timed out waiting
+        (lockstep).
+    sent, dropped_out, dropped_in : int
+        Packets sent (before drops), lost outgoing, lost incoming.
+    realtime : bool
+    """
+
+    success: bool
+    reason: str
+    impact: dict | None
+    seed: int
+    index: int
+    plant: str
+    hover_thrust: float
+    offboard_time: float | None
+    sim_time: float
+    setpoints: int
+    ignored: int
+    missed: int
+    sent: int
+    dropped_out: int
+    dropped_in: int
+    realtime: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict of every field."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+def plant_hover_thrust(plant: Plant) -> float:
+    """The plant's true normalised hover thrust ``m g / T_max`` (PX4's ``MPC_THR_HOVER`` meaning).
+
+    The px4 plant's :attr:`~lodwlib.sim.px4_plant.Px4Plant.hover_thrust`, else ``m g`` over the plant's
+    ``max_thrust`` (RotorPy) or its ``params.max_thrust`` (sagittal).
+    """
+    h = getattr(plant, "hover_thrust", None)
+    if h is not None:
+        return float(h)
+    top = getattr(plant, "max_thrust", None)
+    if top is None:
+        top = getattr(getattr(plant, "params", None), "max_thrust", None)
+    if top is None:
+        raise InvalidInputError(f"{type(plant).__name__} has no max_thrust: cannot read a normalised thrust")
+    return plant.mass * GRAVITY / float(top)
+
+
+def make_sitl_plant(name: str, scenario: Scenario, rng: np.random.Generator, config: SimConfig | None = None) -> Plant:
+    """The vehicle's plant: :func:`~lodwlib.sim.trial.make_plant`'s, the px4 one with no hover-thrust error.
+
+    ``"px4"`` is built from ``config``'s ``[vehicle]``, ``[px4]`` and ``[plant]`` tables (as ``lodw sim
+    --config`` builds it) off a child of ``rng`` (as :class:`~lodwlib.sim.px4_plant.Px4PlantFactory`), but
+    with ``hover_thrust_bias = 0``: it flies the normalised thrust it receives.
+    """
+    if name not in SITL_PLANTS:
+        raise InvalidInputError(f"plant must be one of {list(SITL_PLANTS)}, got {name!r}")
+    if name != "px4":
+        return make_plant(name, rng, scenario.heading, scenario)
+    from .px4_plant import Px4Params, Px4Plant, Px4Vehicle
+
+    cfg = config if config is not None else SimConfig(scenario)
+    return Px4Plant(Px4Vehicle.from_dict(cfg.vehicle), Px4Params.from_dict(cfg.px4), mode=cfg.mode,
+                    rng=rng.spawn(1)[0], hover_thrust_bias=0.0)
+
+
+def trial_hover_thrust(config: SimConfig, seed: int, index: int) -> float:
+    """The hover-thrust estimate ``lodw sim``'s px4 trial ``(seed, index)`` of ``config`` converts through.
+
+    Built as :func:`~lodwlib.sim.trial.run_trial` builds it (the car and the sensors first, then
+    ``config.px4_factory()``): a bridge given it as ``--hover-thrust`` flies that trial's thrust error.
+    """
+    sc = config.scenario
+    rng = np.random.default_rng([seed, index])
+    CarWorld(sc, rng)
+    StateSensors(sc, rng)
+    return float(config.px4_factory()(sc, rng).hover_thrust_estimate)
+
+
+def _mavlink() -> tuple[Any, Any]:
+    """pymavlink's ``mavutil`` and its MAVLink 2 ``common`` dialect (LANDING_TARGET's ``q`` is a MAVLink 2 field)."""
+    os.environ["MAVLINK20"] = "1"  # pymavlink picks the wire protocol from the environment
+    try:
+        from pymavlink import mavutil
+    except ImportError as exc:
+        raise InvalidInputError("lodw sitl needs pymavlink: pip install 'lodwlib[mavlink]'") from exc
+    mavutil.set_dialect("common")
+    return mavutil, mavutil.mavlink
+
+
+def open_link(url: str, settings: SitlSettings | None = None) -> Any:
+    """A pymavlink connection for ``url`` (as ``mavutil.mavlink_connection`` takes it) with the vehicle's ids.
+
+    Raises
+    ------
+    InvalidInputError
+        A URL pymavlink cannot open (one line naming it).
+    """
+    st = settings if settings is not None else SitlSettings()
+    mavutil, _ = _mavlink()
+    if not isinstance(url, str) or not url:
+        raise InvalidInputError(f"--listen must be a MAVLink URL (e.g. udpout:127.0.0.1:14540), got {url!r}")
+    try:
+        return mavutil.mavlink_connection(url, source_system=st.system_id, source_component=st.component_id,
+                                          dialect="common", robust_parsing=True, autoreconnect=False)
+    except Exception as exc:  # pymavlink raises anything (ValueError, OSError, OverflowError, gaierror)
+        raise InvalidInputError(f"--listen: cannot open {url!r}: {exc}") from exc
+
+
+@dataclass
+class _Command:
+    """What the plant flies: collective thrust (N), attitude ``[x, y, z, w]`` and body rates (FLU) or ``None``."""
+
+    thrust: float
+    attitude: np.ndarray
+    body_rate: np.ndarray | None
+    mode: str = "attitude"
+
+
+class _Link:
+    """The connection with the link's faults: drops and delays (vehicle clock) both ways."""
+
+    def __init__(self, conn: Any, settings: SitlSettings, rng: np.random.Generator) -> None:
+        self.conn = conn
+        self.mav = conn.mav
+        self.st = settings
+        self.rng = rng
+        self.out: collections.deque[tuple[float, Any]] = collections.deque()
+        self.sent = self.dropped_out = self.dropped_in = 0
+
+    def _write(self, msg: Any) -> None:
+        self.sent += 1
+        if self.st.drop > 0.0 and self.rng.random() < self.st.drop:
+            self.dropped_out += 1
+            return
+        try:
+            self.mav.send(msg)
+        except OSError:  # a refused or unreachable peer: the packet is lost, as UDP loses it
+            pass
+
+    def send(self, msg: Any, now: float, delayed: bool = True) -> None:
+        """Send ``msg`` (a pymavlink message) now, or at ``now + delay`` (see :meth:`flush`)."""
+        if delayed and self.st.delay > 0.0:
+            self.out.append((now + self.st.delay, msg))
+        else:
+            self._write(msg)
+
+    def flush(self, now: float) -> None:
+        """Send the held packets due by ``now`` (vehicle clock)."""
+        while self.out and self.out[0][0] <= now + CLOCK_TOLERANCE:
+            self._write(self.out.popleft()[1])
+
+    def receive(self) -> list[Any]:
+        """Every message readable now, after drops (the caller delays what it flies)."""
+        out = []
+        while True:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except Exception:  # noqa: BLE001 - garbage on the wire is the link's problem, not the vehicle's
+                msg = None
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                continue
+            if self.st.drop > 0.0 and self.rng.random() < self.st.drop:
+                self.dropped_in += 1
+                continue
+            out.append(msg)
+        return out
+
+    def wait(self, timeout: float) -> None:
+        """Block until the connection is readable or ``timeout`` (s, wall clock) has passed."""
+        fd = getattr(self.conn, "fd", None)
+        if fd is None or timeout <= 0.0:
+            time.sleep(max(timeout, 0.0))
+            return
+        try:
+            select.select([fd], [], [], timeout)
+        except (OSError, ValueError):
+            time.sleep(timeout)
+
+
+class SitlVehicle:
+    """Trial ``(seed, index)`` of ``scenario`` as a MAVLink vehicle (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    seed, index : int
+        The trial (:func:`~lodwlib.sim.trial.run_trial`'s).
+    library : Library or path, optional
+        Only its ``contact_offset`` and ``ground_height`` are read (the judge's; default: the shipped library).
+    plant : {"px4", "rotorpy", "sagittal"} or callable
+        A name (:func:`make_sitl_plant`) or a factory ``(scenario, rng) -> Plant``.
+    settings : SitlSettings, optional
+    config : SimConfig, optional
+        The px4 plant's tables (``lodw sim --config``).
+    clock : callable, optional
+        The wall clock (default :func:`time.monotonic`).
+    """
+
+    def __init__(self, scenario: Scenario, seed: int = 0, index: int = 0, library: Library | str | None = None,
+                 plant: str | Callable[[Scenario, np.random.Generator], Plant] = "px4",
+                 settings: SitlSettings | None = None, config: SimConfig | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        for name, v in (("seed", seed), ("index", index)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InvalidInputError(f"{name} must be a non-negative integer, got {v!r}")
+        if isinstance(plant, str) and plant not in SITL_PLANTS:
+            raise InvalidInputError(f"plant must be one of {list(SITL_PLANTS)}, got {plant!r}")
+        self.scenario = scenario
+        self.seed, self.index = seed, index
+        self.library = library if isinstance(library, Library) else Library.open(library)
+        self.plant = plant
+        self.settings = settings if settings is not None else SitlSettings()
+        self.config = config if config is not None else SimConfig(scenario)
+        self.clock = clock
+
+    # -- messages ------------------------------------------------------------------------------------------------
+    def _heartbeat(self, mav: Any, mavlink: Any, offboard: bool) -> Any:
+        mode = (PX4_MAIN_MODE_OFFBOARD << 16) if offboard else \
+            (PX4_MAIN_MODE_AUTO << 16) | (PX4_SUB_MODE_AUTO_LOITER << 24)
+        base = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base, mode,
+                                    mavlink.MAV_STATE_ACTIVE)
+
+    @staticmethod
+    def _state(mav: Any, meas: Measurement, captured: float) -> list[Any]:
+        ms = int(round((BOOT_TIME + captured) * 1e3))
+        us = int(round((BOOT_TIME + captured) * 1e6))
+        p, v = enu_to_ned(meas.position), enu_to_ned(meas.velocity)
+        q = quaternion_enu_to_ned(meas.attitude)
+        w = body_flu_to_frd(meas.body_rate)
+        a = enu_to_ned(meas.acceleration) if meas.acceleration is not None else np.full(3, math.nan)
+        cov = [math.nan] + [0.0] * 44  # "unknown" (the first element NaN)
+        return [mav.local_position_ned_encode(ms, *(float(x) for x in p), *(float(x) for x in v)),
+                mav.attitude_quaternion_encode(ms, *(float(x) for x in q), *(float(x) for x in w), [0.0] * 4),
+                mav.local_position_ned_cov_encode(us, 0, *(float(x) for x in p), *(float(x) for x in v),
+                                                  *(float(x) for x in a), cov)]
+
+    @staticmethod
+    def _target(mav: Any, mavlink: Any, det: Any, meas: Measurement) -> Any:
+        us = int(round((BOOT_TIME + det.time) * 1e6))
+        p = enu_to_ned(det.position)
+        q = landing_target_quaternion(det.normal)
+        dist = float(np.linalg.norm(np.asarray(det.position) - meas.position))
+        return mav.landing_target_encode(us, 0, mavlink.MAV_FRAME_LOCAL_NED, 0.0, 0.0, dist, 0.0, 0.0,
+                                         *(float(x) for x in p), [float(x) for x in q],
+                                         mavlink.LANDING_TARGET_TYPE_VISION_OTHER, 1)
+
+    def _command(self, msg: Any, last: _Command, weight: float, hover: float, rates_ok: bool) -> _Command | None:
+        """A SET_ATTITUDE_TARGET as a plant command (``None``: ignored)."""
+        st = self.settings
+        if msg.target_system not in (0, st.system_id) or msg.target_component not in (0, st.component_id):
+            return None
+        mask = int(msg.type_mask)
+        if mask & THROTTLE_IGNORE:
+            thrust = last.thrust
+        else:
+            u = float(msg.thrust)
+            if not math.isfinite(u):
+                return None
+            thrust = min(max(u, 0.0), 1.0) * weight / hover
+        rates = [0.0 if mask & bit else float(r) for bit, r in
+                 ((ROLL_RATE_IGNORE, msg.body_roll_rate), (PITCH_RATE_IGNORE, msg.body_pitch_rate),
+                  (YAW_RATE_IGNORE, msg.body_yaw_rate))]
+        if not all(math.isfinite(r) for r in rates):
+            return None
+        rate_flu = body_frd_to_flu(np.array(rates))
+        if mask & ATTITUDE_IGNORE:
+            if not rates_ok:
+                return None
+            return _Command(thrust, last.attitude, rate_flu, "rate")
+        q = np.array([float(c) for c in msg.q])
+        n = float(np.linalg.norm(q))
+        if not math.isfinite(n) or n < MIN_QUATERNION_NORM:
+            return None
+        attitude = quaternion_ned_to_enu(q / n)
+        body = None if mask & YAW_RATE_IGNORE else np.array([0.0, 0.0, float(rate_flu[2])])
+        return _Command(thrust, attitude, body, "attitude")
+
+    # -- the run -------------------------------------------------------------------------------------------------
+    def run(self, conn: Any) -> SitlResult:
+        """Serve the trial on an open pymavlink connection ``conn`` until it ends (see the module docstring)."""
+        _, mavlink = _mavlink()
+        sc, st, wall = self.scenario, self.settings, self.clock
+        rng = np.random.default_rng([self.seed, self.index])
+        car = CarWorld(sc, rng)
+        sensor = StateSensors(sc, rng)
+        quad = self.plant(sc, rng) if callable(self.plant) else make_sitl_plant(self.plant, sc, rng, self.config)
+        plant_name = self.plant if isinstance(self.plant, str) else type(quad).__name__
+        if sc.yaw_rate != 0.0 and isinstance(quad, SagittalPlant):
+            raise InvalidInputError("yaw_rate: the sagittal plant cannot follow a curve; use a 3-D plant "
+                                    "(rotorpy, px4)")
+        wind = quad.make_wind(sc.wind, car.wind_direction(), car.wind_seed)
+        start_attitude = start_pose(sc, car, quad)
+        weight = quad.mass * GRAVITY
+        hover = plant_hover_thrust(quad)
+        rates_ok = hasattr(quad, "mode")  # the px4 plant flies body rates
+        link = _Link(conn, st, np.random.default_rng([self.seed, self.index, LINK_STREAM]))
+        mav = conn.mav
+        contact_offset = self.library.spec.scan.contact_offset
+        ground = self.library.spec.limits.ground_height
+        dt, substeps = sc.dt, sc.substeps
+        steps_per_capture = 1.0 / (sc.detection_rate * dt)
+        detection_delay, compute_delay = sc.steps(sc.detection_latency), sc.steps(sc.compute_delay)
+        link_delay = sc.steps(st.delay)
+        state_every = max(1, int(round(1.0 / (st.state_rate * dt))))
+        latency = sensor.delay_steps
+
+        n, t = 0, 0.0
+        next_capture = captured = 0
+        detections: collections.deque[tuple[int, Any]] = collections.deque()
+        setpoints: collections.deque[tuple[int, _Command]] = collections.deque()
+        flown = _Command(weight, start_attitude, None)  # level hover until the first setpoint acts
+        latest = flown
+        counts = {"setpoints": 0, "ignored": 0, "missed": 0}
+        offboard, t_start, t_first = False, math.nan, math.nan
+        next_heartbeat = 0.0
+        state = quad.state()
+        sensor.observe(state)
+        prev_d = float((state.position - contact_offset * state.body_axis - car.position) @ car.normal)
+
+        def finish(success: bool, reason: str, impact: dict | None) -> SitlResult:
+            return SitlResult(success=success, reason=reason, impact=impact, seed=self.seed, index=self.index,
+                              plant=plant_name, hover_thrust=hover,
+                              offboard_time=None if not offboard else float(t_start), sim_time=float(t),
+                              setpoints=counts["setpoints"], ignored=counts["ignored"], missed=counts["missed"],
+                              sent=link.sent, dropped_out=link.dropped_out, dropped_in=link.dropped_in,
+                              realtime=st.realtime)
+
+        def capture() -> None:
+            nonlocal next_capture, captured
+            while n >= next_capture:
+                detections.append((n + detection_delay, car.detect(t)))
+                captured += 1
+                next_capture = int(round(captured * steps_per_capture))
+
+        def take(msgs: list[Any], acting: int | None) -> bool:
+            """Queue the flyable setpoints among ``msgs`` from step ``acting`` (``None``: only keep the last as the
+            fallback); acknowledge commands."""
+            nonlocal latest
+            got = False
+            for msg in msgs:
+                kind = msg.get_type()
+                if kind == "COMMAND_LONG":
+                    link.send(mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED), t)
+                if kind != "SET_ATTITUDE_TARGET":
+                    continue
+                cmd = self._command(msg, latest, weight, hover, rates_ok)
+                if cmd is None:
+                    counts["ignored"] += 1
+                    continue
+                counts["setpoints"] += 1
+                latest = cmd
+                if acting is not None:
+                    setpoints.append((acting, cmd))
+                got = True
+            return got
+
+        def send_state(meas: Measurement) -> list[Any]:
+            msgs = self._state(mav, meas, max(n - latency, 0) * dt)
+            for m in msgs:
+                link.send(m, t)
+            return msgs
+
+        def heartbeat(force: bool = False) -> None:
+            nonlocal next_heartbeat
+            if force or t >= next_heartbeat - CLOCK_TOLERANCE:
+                link.send(self._heartbeat(mav, mavlink, offboard), t)
+                next_heartbeat = math.floor(t + CLOCK_TOLERANCE) + 1.0
+
+        capture()
+        # -- before the first setpoint: the world waits, the vehicle hovers level and announces itself
+        meas = sensor.measure(t)
+        begin = wall()
+        last_resend = -math.inf
+        while True:
+            now = wall()
+            if now - last_resend >= RESEND_PERIOD:
+                link._write(self._heartbeat(mav, mavlink, False))
+                for m in self._state(mav, meas, 0.0):
+                    link._write(m)
+                last_resend = now
+            if take(link.receive(), compute_delay + link_delay if not st.realtime else link_delay):
+                break
+            if now - begin > st.start_timeout:
+                return finish(False, "no setpoints", None)
+            link.wait(min(0.05, RESEND_PERIOD))
+        t_first = 0.0
+        last_setpoint_wall = wall()
+        next_heartbeat = 1.0
+        wall0 = wall()
+        first = True
+        while True:
+            # -- a control period at t
+            if not first:
+                meas = sensor.measure(t) if not st.realtime else meas
+            arrived = []
+            while detections and detections[0][0] <= n:
+                arrived.append(detections.popleft()[1])
+            if (not offboard and t - t_first >= OFFBOARD_AFTER - CLOCK_TOLERANCE
+                    and (abs(sc.speed) < sc.slow_speed or abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed))):
+                offboard, t_start = True, t
+                heartbeat(force=True)
+            if offboard and t - t_start > sc.timeout:
+                return finish(False, "timeout", None)
+            heartbeat()
+            for det in arrived:
+                link.send(self._target(mav, mavlink, det, meas), t)
+            if not st.realtime:
+                if not first:
+                    take(link.receive(), None)  # arrived while stepping: stale, the last kept as the fallback
+                    batch = send_state(meas)
+                link.flush(t)
+                if not first:
+                    got = False
+                    start = wall()
+                    resent = False
+                    while not got:
+                        got = take(link.receive(), n + compute_delay + link_delay)
+                        if got:
+                            break
+                        waited = wall() - start
+                        if waited >= st.step_timeout:
+                            break
+                        if not resent and st.delay == 0.0 and waited >= 0.5 * st.step_timeout:
+                            for m in batch:
+                                link._write(m)
+                            resent = True
+                        link.wait(min(0.01, st.step_timeout - waited))
+                    if got:
+                        last_setpoint_wall = wall()
+                    else:
+                        counts["missed"] += 1
+                        setpoints.append((n + compute_delay + link_delay, latest))
+                        if wall() - last_setpoint_wall > st.link_timeout:
+                            return finish(False, "setpoint stream lost", None)
+                else:
+                    send_state(meas)
+                    link.flush(t)
+            first = False
+            car.redraw()
+            for _ in range(substeps):
+                while setpoints and setpoints[0][0] <= n:
+                    flown = setpoints.popleft()[1]
+                if rates_ok and flown.mode != getattr(quad, "mode", flown.mode):
+                    quad.mode = flown.mode  # type: ignore[attr-defined]  # PX4 follows the setpoint's kind
+                car.advance(dt)
+                quad.step(flown.thrust, flown.attitude, dt, wind(t), body_rate=flown.body_rate)
+                t += dt
+                n += 1
+                state = quad.state()
+                sensor.observe(state)
+                capture()
+                verdict, prev_d = judge_step(state, car, prev_d, contact_offset=contact_offset, ground=ground,
+                                             inclination=sc.inclination, surface_extent=sc.surface_extent,
+                                             time=t - t_start)
+                if verdict is not None:
+                    link.flush(math.inf)
+                    return finish(verdict.success, verdict.reason, verdict.impact)
+                if st.realtime:
+                    ahead = wall0 + t - wall()
+                    if ahead > 0.0:
+                        time.sleep(ahead)
+                    if take(link.receive(), n + link_delay):
+                        last_setpoint_wall = wall()
+                    elif wall() - last_setpoint_wall > st.link_timeout:
+                        return finish(False, "setpoint stream lost", None)
+                    if n % state_every == 0:
+                        meas = sensor.measure(t)
+                        send_state(meas)
+                link.flush(t)
+
+
+def serve(url: str, scenario: Scenario | None = None, seed: int = 0, index: int = 0,
+          library: Library | str | None = None, plant: str = "px4", settings: SitlSettings | None = None,
+          config: SimConfig | None = None) -> SitlResult:
+    """Open ``url`` (:func:`open_link`) and serve trial ``(seed, index)`` on it (:meth:`SitlVehicle.run`).
+
+    ``scenario`` defaults to ``config``'s (the paper's without either).
+    """
+    cfg = config if config is not None else SimConfig(scenario if scenario is not None else Scenario())
+    sc = scenario if scenario is not None else cfg.scenario
+    vehicle = SitlVehicle(sc, seed, index, library=library, plant=plant, settings=settings, config=cfg)
+    conn = open_link(url, vehicle.settings)
+    try:
+        return vehicle.run(conn)
+    finally:
+        conn.close()
