@@ -64,10 +64,11 @@ starts at once, the vehicle after 1 s).  With ``--engage-after E`` it starts ``E
 The impact's ``time`` and the timeout count from the OFFBOARD report.
 
 **Link faults.** ``drop`` loses each packet with that probability, in both directions; ``delay`` holds each
-packet that long (s) of the vehicle's clock, in both directions (in lockstep: an outgoing packet goes out at
-the first control period at or after its due time, a setpoint acts ``delay`` later; in real time the
-vehicle's clock is the wall clock).  Both seeded by the trial (``default_rng([seed, index, LINK_STREAM])``),
-so a faulty link is reproducible (up to the order of the bridge's own packets).
+packet that long (s, wall clock) in both directions, as a network would.  In lockstep the trial's clock stands
+still while the vehicle waits, so the round trip ``2 delay`` is also put on it: the setpoint answered to the
+state of period ``t`` acts from ``t + compute_delay + 2 delay``.  Both seeded by the trial
+(``default_rng([seed, index, LINK_STREAM])``), so a faulty link is reproducible up to the timing of the
+bridge's own packets.
 
 **End.** At the impact, the ground or the scenario's ``timeout`` (judged by
 :func:`~lodwlib.sim.trial.judge_step`, as ``lodw sim`` judges), or when no setpoint has arrived for
@@ -324,41 +325,43 @@ class _Command:
 
 
 class _Link:
-    """The connection with the link's faults: drops and delays (vehicle clock) both ways."""
+    """The connection with the link's faults: each packet lost with ``drop``, held ``delay`` of wall time."""
 
-    def __init__(self, conn: Any, settings: SitlSettings, rng: np.random.Generator) -> None:
+    def __init__(self, conn: Any, settings: SitlSettings, rng: np.random.Generator,
+                 clock: Callable[[], float]) -> None:
         self.conn = conn
         self.mav = conn.mav
         self.st = settings
         self.rng = rng
+        self.clock = clock
         self.out: collections.deque[tuple[float, Any]] = collections.deque()
+        self.inbox: collections.deque[tuple[float, Any]] = collections.deque()
         self.sent = self.dropped_out = self.dropped_in = 0
 
+    def _lost(self) -> bool:
+        return self.st.drop > 0.0 and bool(self.rng.random() < self.st.drop)
+
     def _write(self, msg: Any) -> None:
-        self.sent += 1
-        if self.st.drop > 0.0 and self.rng.random() < self.st.drop:
-            self.dropped_out += 1
-            return
         try:
             self.mav.send(msg)
         except OSError:  # a refused or unreachable peer: the packet is lost, as UDP loses it
             pass
 
-    def send(self, msg: Any, now: float, delayed: bool = True) -> None:
-        """Send ``msg`` (a pymavlink message) now, or at ``now + delay`` (see :meth:`flush`)."""
-        if delayed and self.st.delay > 0.0:
-            self.out.append((now + self.st.delay, msg))
+    def send(self, msg: Any) -> None:
+        """Send ``msg`` (a pymavlink message), or hold it ``delay``; lose it with ``drop``."""
+        self.sent += 1
+        if self._lost():
+            self.dropped_out += 1
+        elif self.st.delay > 0.0:
+            self.out.append((self.clock() + self.st.delay, msg))
         else:
             self._write(msg)
 
-    def flush(self, now: float) -> None:
-        """Send the held packets due by ``now`` (vehicle clock)."""
-        while self.out and self.out[0][0] <= now + CLOCK_TOLERANCE:
+    def pump(self) -> None:
+        """Send the held packets now due; read every packet readable now (after drops) into the inbox."""
+        now = self.clock()
+        while self.out and self.out[0][0] <= now:
             self._write(self.out.popleft()[1])
-
-    def receive(self) -> list[Any]:
-        """Every message readable now, after drops (the caller delays what it flies)."""
-        out = []
         while True:
             try:
                 msg = self.conn.recv_match(blocking=False)
@@ -368,17 +371,30 @@ class _Link:
                 break
             if msg.get_type() == "BAD_DATA":
                 continue
-            if self.st.drop > 0.0 and self.rng.random() < self.st.drop:
+            if self._lost():
                 self.dropped_in += 1
                 continue
-            out.append(msg)
+            self.inbox.append((now + self.st.delay, msg))
+
+    def receive(self) -> list[Any]:
+        """The received messages due now (held ``delay`` since they arrived)."""
+        self.pump()
+        now = self.clock()
+        out = []
+        while self.inbox and self.inbox[0][0] <= now:
+            out.append(self.inbox.popleft()[1])
         return out
 
     def wait(self, timeout: float) -> None:
-        """Block until the connection is readable or ``timeout`` (s, wall clock) has passed."""
+        """Block until the connection is readable, a held packet is due, or ``timeout`` (s, wall) has passed."""
+        now = self.clock()
+        for queue in (self.out, self.inbox):
+            if queue:
+                timeout = min(timeout, queue[0][0] - now)
+        timeout = max(timeout, 0.0)
         fd = getattr(self.conn, "fd", None)
-        if fd is None or timeout <= 0.0:
-            time.sleep(max(timeout, 0.0))
+        if fd is None or timeout == 0.0:
+            time.sleep(timeout)
             return
         try:
             select.select([fd], [], [], timeout)
@@ -503,14 +519,14 @@ class SitlVehicle:
         weight = quad.mass * GRAVITY
         hover = plant_hover_thrust(quad)
         rates_ok = hasattr(quad, "mode")  # the px4 plant flies body rates
-        link = _Link(conn, st, np.random.default_rng([self.seed, self.index, LINK_STREAM]))
+        link = _Link(conn, st, np.random.default_rng([self.seed, self.index, LINK_STREAM]), wall)
         mav = conn.mav
         contact_offset = self.library.spec.scan.contact_offset
         ground = self.library.spec.limits.ground_height
         dt, substeps = sc.dt, sc.substeps
         steps_per_capture = 1.0 / (sc.detection_rate * dt)
         detection_delay, compute_delay = sc.steps(sc.detection_latency), sc.steps(sc.compute_delay)
-        link_delay = sc.steps(st.delay)
+        round_trip = 0 if st.realtime else sc.steps(2.0 * st.delay)  # lockstep: on the trial's clock
         state_every = max(1, int(round(1.0 / (st.state_rate * dt))))
         latency = sensor.delay_steps
 
@@ -550,7 +566,7 @@ class SitlVehicle:
             for msg in msgs:
                 kind = msg.get_type()
                 if kind == "COMMAND_LONG":
-                    link.send(mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED), t)
+                    link.send(mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED))
                 if kind != "SET_ATTITUDE_TARGET":
                     continue
                 cmd = self._command(msg, latest, weight, hover, rates_ok)
@@ -567,13 +583,13 @@ class SitlVehicle:
         def send_state(meas: Measurement) -> list[Any]:
             msgs = self._state(mav, meas, max(n - latency, 0) * dt)
             for m in msgs:
-                link.send(m, t)
+                link.send(m)
             return msgs
 
         def heartbeat(force: bool = False) -> None:
             nonlocal next_heartbeat
             if force or t >= next_heartbeat - CLOCK_TOLERANCE:
-                link.send(self._heartbeat(mav, mavlink, offboard), t)
+                link.send(self._heartbeat(mav, mavlink, offboard))
                 next_heartbeat = math.floor(t + CLOCK_TOLERANCE) + 1.0
 
         capture()
@@ -584,11 +600,11 @@ class SitlVehicle:
         while True:
             now = wall()
             if now - last_resend >= RESEND_PERIOD:
-                link._write(self._heartbeat(mav, mavlink, False))
+                link.send(self._heartbeat(mav, mavlink, False))
                 for m in self._state(mav, meas, 0.0):
-                    link._write(m)
+                    link.send(m)
                 last_resend = now
-            if take(link.receive(), compute_delay + link_delay if not st.realtime else link_delay):
+            if take(link.receive(), compute_delay + round_trip if not st.realtime else 0):
                 break
             if now - begin > st.start_timeout:
                 return finish(False, "no setpoints", None)
@@ -613,38 +629,38 @@ class SitlVehicle:
                 return finish(False, "timeout", None)
             heartbeat()
             for det in arrived:
-                link.send(self._target(mav, mavlink, det, meas), t)
+                link.send(self._target(mav, mavlink, det, meas))
             if not st.realtime:
                 if not first:
                     take(link.receive(), None)  # arrived while stepping: stale, the last kept as the fallback
                     batch = send_state(meas)
-                link.flush(t)
+                link.pump()
                 if not first:
                     got = False
                     start = wall()
                     resent = False
                     while not got:
-                        got = take(link.receive(), n + compute_delay + link_delay)
+                        got = take(link.receive(), n + compute_delay + round_trip)
                         if got:
                             break
                         waited = wall() - start
                         if waited >= st.step_timeout:
                             break
-                        if not resent and st.delay == 0.0 and waited >= 0.5 * st.step_timeout:
+                        if not resent and waited >= 0.5 * st.step_timeout:
                             for m in batch:
-                                link._write(m)
+                                link.send(m)
                             resent = True
                         link.wait(min(0.01, st.step_timeout - waited))
                     if got:
                         last_setpoint_wall = wall()
                     else:
                         counts["missed"] += 1
-                        setpoints.append((n + compute_delay + link_delay, latest))
+                        setpoints.append((n + compute_delay + round_trip, latest))
                         if wall() - last_setpoint_wall > st.link_timeout:
                             return finish(False, "setpoint stream lost", None)
                 else:
                     send_state(meas)
-                    link.flush(t)
+                    link.pump()
             first = False
             car.redraw()
             for _ in range(substeps):
@@ -663,20 +679,19 @@ class SitlVehicle:
                                              inclination=sc.inclination, surface_extent=sc.surface_extent,
                                              time=t - t_start)
                 if verdict is not None:
-                    link.flush(math.inf)
                     return finish(verdict.success, verdict.reason, verdict.impact)
                 if st.realtime:
                     ahead = wall0 + t - wall()
                     if ahead > 0.0:
                         time.sleep(ahead)
-                    if take(link.receive(), n + link_delay):
+                    if take(link.receive(), n):
                         last_setpoint_wall = wall()
                     elif wall() - last_setpoint_wall > st.link_timeout:
                         return finish(False, "setpoint stream lost", None)
                     if n % state_every == 0:
                         meas = sensor.measure(t)
                         send_state(meas)
-                link.flush(t)
+                link.pump()
 
 
 def serve(url: str, scenario: Scenario | None = None, seed: int = 0, index: int = 0,
