@@ -105,7 +105,7 @@ from ..mavlink.frames import (
 )
 from .plant import Plant, SagittalPlant
 from .scenario import Scenario
-from .sensors import Measurement, StateSensors
+from .sensors import Measurement, StateSensors, perfect_sensors
 from .simconfig import SimConfig
 from .trial import judge_step, make_plant, start_pose
 from .world import CarWorld
@@ -129,6 +129,12 @@ PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_OFFBOARD, PX4_SUB_MODE_AUTO_LOITER = 4, 6, 3
 ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE, THROTTLE_IGNORE, ATTITUDE_IGNORE = 1, 2, 4, 64, 128
 #: A setpoint quaternion of smaller norm is ignored.
 MIN_QUATERNION_NORM: float = 1e-6
+#: Lockstep: after a setpoint that repeats the last answer (a bridge's resend), wait this long (s, wall) for a
+#: fresh one.
+RESEND_GRACE: float = 0.05
+#: After the first setpoint the vehicle stops streaming and takes the answers still in flight until none new has come
+#: for SETTLE_QUIET (s, wall), at most SETTLE_MAX: the last is the first period's setpoint.
+SETTLE_QUIET, SETTLE_MAX = 0.05, 0.2
 #: Tolerance (s) on the vehicle's clock for "had setpoints for OFFBOARD_AFTER" (t accumulates dt).
 CLOCK_TOLERANCE: float = 1e-9
 
@@ -160,7 +166,7 @@ class SitlSettings(SettingsBase):
     realtime: bool = False
     drop: float = 0.0
     delay: float = 0.0
-    step_timeout: float = 0.25
+    step_timeout: float = 0.1
     link_timeout: float = 2.0
     start_timeout: float = 60.0
     state_rate: float = 50.0
@@ -204,6 +210,9 @@ class SitlResult:
         The plant's true normalised hover thrust (what a bridge's ``--hover-thrust`` should be).
     offboard_time : s or None
         When the vehicle reported OFFBOARD (trial clock).
+    clock_offset : s or None
+        The vehicle's clock at the trial's ``t = 0`` (its stamps are ``clock_offset + t``); ``None``: no setpoint
+        came.
     sim_time : s
         The trial clock at the end.
     setpoints, ignored, missed : int
@@ -222,6 +231,7 @@ class SitlResult:
     plant: str
     hover_thrust: float
     offboard_time: float | None
+    clock_offset: float | None
     sim_time: float
     setpoints: int
     ignored: int
@@ -447,9 +457,10 @@ class SitlVehicle:
                                     mavlink.MAV_STATE_ACTIVE)
 
     @staticmethod
-    def _state(mav: Any, meas: Measurement, captured: float) -> list[Any]:
-        ms = int(round((BOOT_TIME + captured) * 1e3))
-        us = int(round((BOOT_TIME + captured) * 1e6))
+    def _state(mav: Any, meas: Measurement, stamp: float) -> list[Any]:
+        """The state messages of ``meas`` captured at ``stamp`` (s, the vehicle's clock)."""
+        ms = int(round(stamp * 1e3))
+        us = int(round(stamp * 1e6))
         p, v = enu_to_ned(meas.position), enu_to_ned(meas.velocity)
         q = quaternion_enu_to_ned(meas.attitude)
         w = body_flu_to_frd(meas.body_rate)
@@ -461,8 +472,8 @@ class SitlVehicle:
                                                   *(float(x) for x in a), cov)]
 
     @staticmethod
-    def _target(mav: Any, mavlink: Any, det: Any, meas: Measurement) -> Any:
-        us = int(round((BOOT_TIME + det.time) * 1e6))
+    def _target(mav: Any, mavlink: Any, det: Any, meas: Measurement, clock0: float) -> Any:
+        us = int(round((clock0 + det.time) * 1e6))
         p = enu_to_ned(det.position)
         q = landing_target_quaternion(det.normal)
         dist = float(np.linalg.norm(np.asarray(det.position) - meas.position))
@@ -527,6 +538,7 @@ class SitlVehicle:
         steps_per_capture = 1.0 / (sc.detection_rate * dt)
         detection_delay, compute_delay = sc.steps(sc.detection_latency), sc.steps(sc.compute_delay)
         round_trip = 0 if st.realtime else sc.steps(2.0 * st.delay)  # lockstep: on the trial's clock
+        acting_delay = 0 if st.realtime else compute_delay + round_trip
         state_every = max(1, int(round(1.0 / (st.state_rate * dt))))
         latency = sensor.delay_steps
 
@@ -536,17 +548,23 @@ class SitlVehicle:
         setpoints: collections.deque[tuple[int, _Command]] = collections.deque()
         flown = _Command(weight, start_attitude, None)  # level hover until the first setpoint acts
         latest = flown
+        answer_key: tuple | None = None  # the content of the last setpoint taken as an answer (lockstep)
         counts = {"setpoints": 0, "ignored": 0, "missed": 0}
-        offboard, t_start, t_first = False, math.nan, math.nan
-        next_heartbeat = 0.0
+        offboard, t_start = False, math.nan
+        clock0 = math.nan  # the vehicle's clock at t = 0 (BOOT_TIME + the wait for the first setpoint)
+        begin = wall()
         state = quad.state()
         sensor.observe(state)
         prev_d = float((state.position - contact_offset * state.body_axis - car.position) @ car.normal)
+
+        def vehicle_clock() -> float:
+            return BOOT_TIME + (wall() - begin) if math.isnan(clock0) else clock0 + t
 
         def finish(success: bool, reason: str, impact: dict | None) -> SitlResult:
             return SitlResult(success=success, reason=reason, impact=impact, seed=self.seed, index=self.index,
                               plant=plant_name, hover_thrust=hover,
                               offboard_time=None if not offboard else float(t_start), sim_time=float(t),
+                              clock_offset=None if math.isnan(clock0) else float(clock0),
                               setpoints=counts["setpoints"], ignored=counts["ignored"], missed=counts["missed"],
                               sent=link.sent, dropped_out=link.dropped_out, dropped_in=link.dropped_in,
                               realtime=st.realtime)
@@ -558,14 +576,16 @@ class SitlVehicle:
                 captured += 1
                 next_capture = int(round(captured * steps_per_capture))
 
-        def take(msgs: list[Any], acting: int | None) -> bool:
-            """Queue the flyable setpoints among ``msgs`` from step ``acting`` (``None``: only keep the last as the
-            fallback); acknowledge commands."""
+        def take(msgs: list[Any]) -> list[tuple[_Command, tuple]]:
+            """The flyable setpoints among ``msgs`` with their content (the last kept as the fallback); TIMESYNC
+            answered, commands acknowledged."""
             nonlocal latest
-            got = False
+            out = []
             for msg in msgs:
                 kind = msg.get_type()
-                if kind == "COMMAND_LONG":
+                if kind == "TIMESYNC" and msg.tc1 == 0:
+                    link.send(mav.timesync_encode(int(vehicle_clock() * 1e9), msg.ts1))
+                elif kind == "COMMAND_LONG":
                     link.send(mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED))
                 if kind != "SET_ATTITUDE_TARGET":
                     continue
@@ -575,53 +595,69 @@ class SitlVehicle:
                     continue
                 counts["setpoints"] += 1
                 latest = cmd
-                if acting is not None:
-                    setpoints.append((acting, cmd))
-                got = True
-            return got
+                out.append((cmd, (int(msg.type_mask), tuple(msg.q), msg.body_roll_rate, msg.body_pitch_rate,
+                                  msg.body_yaw_rate, msg.thrust)))
+            return out
 
-        def send_state(meas: Measurement) -> list[Any]:
-            msgs = self._state(mav, meas, max(n - latency, 0) * dt)
+        def state_messages(meas: Measurement) -> list[Any]:
+            return self._state(mav, meas, clock0 + max(n - latency, 0) * dt)
+
+        def send_all(msgs: list[Any]) -> None:
             for m in msgs:
                 link.send(m)
-            return msgs
+
+        next_heartbeat = 0.0
 
         def heartbeat(force: bool = False) -> None:
             nonlocal next_heartbeat
-            if force or t >= next_heartbeat - CLOCK_TOLERANCE:
+            now = vehicle_clock()
+            if force or now >= next_heartbeat - CLOCK_TOLERANCE:
                 link.send(self._heartbeat(mav, mavlink, offboard))
-                next_heartbeat = math.floor(t + CLOCK_TOLERANCE) + 1.0
+                next_heartbeat = now + 1.0
 
         capture()
-        # -- before the first setpoint: the world waits, the vehicle hovers level and announces itself
-        meas = sensor.measure(t)
-        begin = wall()
-        last_resend = -math.inf
+        # -- before the first setpoint: the world waits; the vehicle streams its true start state (a still hover)
+        still = perfect_sensors(state, t)
+        next_state = -math.inf
+        last_stamp = 0.0
         while True:
             now = wall()
-            if now - last_resend >= RESEND_PERIOD:
-                link.send(self._heartbeat(mav, mavlink, False))
-                for m in self._state(mav, meas, 0.0):
-                    link.send(m)
-                last_resend = now
-            if take(link.receive(), compute_delay + round_trip if not st.realtime else 0):
+            heartbeat()
+            if now >= next_state:
+                last_stamp = vehicle_clock()
+                send_all(self._state(mav, still, last_stamp))
+                next_state = now + sc.period
+            link.pump()
+            got = take(link.receive())
+            if got:
+                setpoints.append((acting_delay, got[-1][0]))
+                answer_key = got[-1][1]
                 break
             if now - begin > st.start_timeout:
                 return finish(False, "no setpoints", None)
-            link.wait(min(0.05, RESEND_PERIOD))
-        t_first = 0.0
+            link.wait(min(0.01, max(next_state - wall(), 0.0)))
+        # the answers to start states still in flight: the last one is the period's (none is taken for period 1's)
+        settle = quiet = wall()
+        while wall() - quiet < SETTLE_QUIET and wall() - settle < SETTLE_MAX:
+            for cmd, key in take(link.receive()):
+                if key != answer_key:
+                    setpoints[-1] = (acting_delay, cmd)
+                    answer_key, quiet = key, wall()
+            link.wait(0.005)
+        # on a whole millisecond (so the stamps' rounding to ms does not depend on the wait), after every stamp sent
+        clock0 = math.ceil(max(vehicle_clock(), last_stamp + 1e-3) * 1e3) / 1e3
+        meas = sensor.measure(t)  # the trial's first measurement (run_trial's at t = 0)
         last_setpoint_wall = wall()
-        next_heartbeat = 1.0
         wall0 = wall()
         first = True
         while True:
             # -- a control period at t
-            if not first:
-                meas = sensor.measure(t) if not st.realtime else meas
+            if not first and not st.realtime:
+                meas = sensor.measure(t)
             arrived = []
             while detections and detections[0][0] <= n:
                 arrived.append(detections.popleft()[1])
-            if (not offboard and t - t_first >= OFFBOARD_AFTER - CLOCK_TOLERANCE
+            if (not offboard and t >= OFFBOARD_AFTER - CLOCK_TOLERANCE
                     and (abs(sc.speed) < sc.slow_speed or abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed))):
                 offboard, t_start = True, t
                 heartbeat(force=True)
@@ -629,38 +665,41 @@ class SitlVehicle:
                 return finish(False, "timeout", None)
             heartbeat()
             for det in arrived:
-                link.send(self._target(mav, mavlink, det, meas))
+                link.send(self._target(mav, mavlink, det, meas, clock0))
             if not st.realtime:
-                if not first:
-                    take(link.receive(), None)  # arrived while stepping: stale, the last kept as the fallback
-                    batch = send_state(meas)
-                link.pump()
-                if not first:
-                    got = False
-                    start = wall()
-                    resent = False
-                    while not got:
-                        got = take(link.receive(), n + compute_delay + round_trip)
-                        if got:
+                if not first:  # (at t = 0 the answer to the start state is the period's: nothing to send)
+                    take(link.receive())  # arrived while stepping: stale, the last kept as the fallback
+                    batch = state_messages(meas)
+                    send_all(batch)
+                    link.pump()
+                    answer: tuple[_Command, tuple] | None = None
+                    answer_fresh = resent = False
+                    start = seen = wall()
+                    while True:
+                        for cmd, key in take(link.receive()):
+                            fresh = key != answer_key
+                            if answer is None or (fresh and not answer_fresh):
+                                if answer is None:
+                                    seen = wall()
+                                answer, answer_fresh = (cmd, key), fresh
+                        now = wall()
+                        if answer_fresh or (answer is not None and now - seen >= RESEND_GRACE):
+                            break  # a fresh answer, or only the bridge's resend of the last one: fly it
+                        if now - start >= st.step_timeout:
                             break
-                        waited = wall() - start
-                        if waited >= st.step_timeout:
-                            break
-                        if not resent and waited >= 0.5 * st.step_timeout:
-                            for m in batch:
-                                link.send(m)
+                        if not resent and now - start >= 0.5 * st.step_timeout:
+                            send_all(batch)
                             resent = True
-                        link.wait(min(0.01, st.step_timeout - waited))
-                    if got:
+                        link.wait(min(0.005, st.step_timeout - (now - start)))
+                    if answer is not None:
+                        setpoints.append((n + acting_delay, answer[0]))
+                        answer_key = answer[1]
                         last_setpoint_wall = wall()
                     else:
                         counts["missed"] += 1
-                        setpoints.append((n + compute_delay + round_trip, latest))
+                        setpoints.append((n + acting_delay, latest))
                         if wall() - last_setpoint_wall > st.link_timeout:
                             return finish(False, "setpoint stream lost", None)
-                else:
-                    send_state(meas)
-                    link.pump()
             first = False
             car.redraw()
             for _ in range(substeps):
@@ -684,13 +723,16 @@ class SitlVehicle:
                     ahead = wall0 + t - wall()
                     if ahead > 0.0:
                         time.sleep(ahead)
-                    if take(link.receive(), n):
+                    got = take(link.receive())
+                    for cmd, _ in got:
+                        setpoints.append((n, cmd))
+                    if got:
                         last_setpoint_wall = wall()
                     elif wall() - last_setpoint_wall > st.link_timeout:
                         return finish(False, "setpoint stream lost", None)
                     if n % state_every == 0:
                         meas = sensor.measure(t)
-                        send_state(meas)
+                        send_all(state_messages(meas))
                 link.pump()
 
 
