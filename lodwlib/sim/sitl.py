@@ -105,13 +105,14 @@ from ..mavlink.frames import (
 )
 from .plant import Plant, SagittalPlant
 from .scenario import Scenario
-from .sensors import Measurement, StateSensors, perfect_sensors
+from .sensors import Measurement, StateSensors
 from .simconfig import SimConfig
 from .trial import judge_step, make_plant, start_pose
 from .world import CarWorld
 
-__all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_PERIOD", "SITL_PLANTS", "SitlResult", "SitlSettings",
-           "SitlVehicle", "make_sitl_plant", "open_link", "plant_hover_thrust", "serve", "trial_hover_thrust"]
+__all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_GRACE", "RESEND_PERIOD", "SETTLE_MAX", "SETTLE_QUIET",
+           "SITL_PLANTS", "SitlResult", "SitlSettings", "SitlVehicle", "fly_arguments", "make_sitl_plant", "open_link",
+           "plant_hover_thrust", "serve", "trial_hover_thrust", "trial_plant"]
 
 #: The vehicle's clock at the trial's ``t = 0`` (s): its stamps are ``BOOT_TIME + t``.
 BOOT_TIME: float = 1.0
@@ -281,17 +282,58 @@ def make_sitl_plant(name: str, scenario: Scenario, rng: np.random.Generator, con
                     rng=rng.spawn(1)[0], hover_thrust_bias=0.0)
 
 
-def trial_hover_thrust(config: SimConfig, seed: int, index: int) -> float:
-    """The hover-thrust estimate ``lodw sim``'s px4 trial ``(seed, index)`` of ``config`` converts through.
-
-    Built as :func:`~lodwlib.sim.trial.run_trial` builds it (the car and the sensors first, then
-    ``config.px4_factory()``): a bridge given it as ``--hover-thrust`` flies that trial's thrust error.
-    """
+def trial_plant(config: SimConfig, seed: int, index: int, plant: str = "px4") -> Plant:
+    """The plant ``lodw sim``'s trial ``(seed, index)`` of ``config`` flies (built as
+    :func:`~lodwlib.sim.trial.run_trial` builds it: the car and the sensors first, then the plant)."""
+    if plant not in SITL_PLANTS:
+        raise InvalidInputError(f"plant must be one of {list(SITL_PLANTS)}, got {plant!r}")
     sc = config.scenario
     rng = np.random.default_rng([seed, index])
     CarWorld(sc, rng)
     StateSensors(sc, rng)
-    return float(config.px4_factory()(sc, rng).hover_thrust_estimate)
+    return config.px4_factory()(sc, rng) if plant == "px4" else make_plant(plant, rng, sc.heading, sc)
+
+
+def trial_hover_thrust(config: SimConfig, seed: int, index: int) -> float:
+    """The hover-thrust estimate ``lodw sim``'s px4 trial ``(seed, index)`` of ``config`` converts through
+    (:func:`trial_plant`'s): a bridge given it as ``--hover-thrust`` flies that trial's thrust error."""
+    quad: Any = trial_plant(config, seed, index, "px4")
+    return float(quad.hover_thrust_estimate)
+
+
+def fly_arguments(config: SimConfig, seed: int, index: int, config_path: str, *, plant: str = "px4",
+                  method: str = "ow+tr", settings: SitlSettings | None = None,
+                  library: Library | str | None = None) -> list[str]:
+    """``lodw fly`` options (all but ``--connect``) that make its controller ``lodw sim``'s for trial ``(seed, index)``.
+
+    The controller, planner and estimator settings are those :func:`~lodwlib.sim.trial.make_controller` gives
+    the trial's plant (:func:`trial_plant`), written to ``config_path`` as ``lodw fly --config`` tables; the
+    delays it is told are flags (``--state-latency``, ``--actuation-delay``: the scenario's, plus the lockstep
+    round trip ``2 delay``); ``--hover-thrust`` is the trial's (:func:`trial_hover_thrust` on the px4 plant,
+    else the plant's true one); ``--engage-after 0`` (the vehicle reports OFFBOARD where ``lodw sim`` starts),
+    ``--time-budget 0`` (unbounded, as ``lodw sim``), ``--rate`` the scenario's.
+    """
+    from ..config import write_toml
+    from .trial import make_controller
+
+    st = settings if settings is not None else SitlSettings()
+    sc = config.scenario
+    lib = library if isinstance(library, Library) else Library.open(library)
+    quad = trial_plant(config, seed, index, plant)
+    world = CarWorld(sc, np.random.default_rng([seed, index]))
+    ctrl = make_controller(method, sc, lib, quad, world)
+    planner = {k: v for k, v in ctrl.planner.settings.to_dict().items() if v is not None}  # (time_budget: a flag)
+    controller = {k: v for k, v in ctrl.settings.to_dict().items() if k not in ("state_latency", "actuation_delay")}
+    write_toml(config_path, {"controller": controller, "planner": planner,
+                             "estimator": ctrl.estimator.settings.to_dict()},
+               header="lodw fly --config: lodw sim's controller (lodwlib.sim.sitl.fly_arguments)")
+    hover = trial_hover_thrust(config, seed, index) if plant == "px4" else plant_hover_thrust(quad)
+    round_trip = 0.0 if st.realtime else sc.steps(2.0 * st.delay) * sc.dt
+    return ["--mass", repr(float(quad.mass)), "--hover-thrust", repr(hover), "--method", method,
+            "--engage-after", "0", "--rate", repr(sc.rate), "--time-budget", "0",
+            "--state-latency", repr(ctrl.settings.state_latency),
+            "--actuation-delay", repr(ctrl.settings.actuation_delay + round_trip),
+            *(["--library", lib.path] if lib.path is not None else []), "--config", config_path]
 
 
 def _mavlink() -> tuple[Any, Any]:
@@ -616,8 +658,9 @@ class SitlVehicle:
                 next_heartbeat = now + 1.0
 
         capture()
-        # -- before the first setpoint: the world waits; the vehicle streams its true start state (a still hover)
-        still = perfect_sensors(state, t)
+        # -- before the first setpoint: the world waits; the vehicle streams its first measurement (run_trial's
+        # controller's at t = 0: a bridge holds the yaw of the first attitude it is told)
+        still = sensor.measure(t)
         next_state = -math.inf
         last_stamp = 0.0
         while True:
@@ -646,7 +689,7 @@ class SitlVehicle:
             link.wait(0.005)
         # on a whole millisecond (so the stamps' rounding to ms does not depend on the wait), after every stamp sent
         clock0 = math.ceil(max(vehicle_clock(), last_stamp + 1e-3) * 1e3) / 1e3
-        meas = sensor.measure(t)  # the trial's first measurement (run_trial's at t = 0)
+        meas = still
         last_setpoint_wall = wall()
         wall0 = wall()
         first = True
