@@ -320,22 +320,22 @@ def controller_client(served: Served, scenario: Scenario, library: Library, hove
         elif kind == "LANDING_TARGET":
             pending.append(Detection(m.time_usec / 1e6, ned_to_enu([m.x, m.y, m.z]),
                                      landing_target_normal(list(m.q))))
-        elif kind == "LOCAL_POSITION_NED":
-            # handed over at the period it was sent in, stamp + state_latency (on the vehicle's clock), as lodw fly
-            state = {"t": m.time_boot_ms / 1e3 + scenario.state_latency,
-                     "p": ned_to_enu([m.x, m.y, m.z]), "v": ned_to_enu([m.vx, m.vy, m.vz])}
-        elif kind == "ATTITUDE_QUATERNION" and "t" in state:
-            state["q"] = quaternion_ned_to_enu([m.q1, m.q2, m.q3, m.q4])
-            state["w"] = body_frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])
+        elif kind == "ATTITUDE_QUATERNION":
+            state = {"q": quaternion_ned_to_enu([m.q1, m.q2, m.q3, m.q4]),
+                     "w": body_frd_to_flu([m.rollspeed, m.pitchspeed, m.yawspeed])}
         elif kind == "LOCAL_POSITION_NED_COV" and "q" in state:
-            t = state["t"]
+            state["a"] = ned_to_enu([m.ax, m.ay, m.az])
+        elif kind == "LOCAL_POSITION_NED" and "a" in state:
+            # handed over at the period it was sent in, stamp + state_latency (on the vehicle's clock), as lodw fly
+            t = m.time_boot_ms / 1e3 + scenario.state_latency
+            p, v = ned_to_enu([m.x, m.y, m.z]), ned_to_enu([m.vx, m.vy, m.vz])
             if offboard and not engaged:
                 ctrl.engage(t)
                 engaged = True
             for early in pending[:-1]:
                 ctrl.estimator.update(early)
-            sp = ctrl.update(t, state["p"], state["v"], state["q"], pending[-1] if pending else None,
-                             body_rate=state["w"], acceleration=ned_to_enu([m.ax, m.ay, m.az]))
+            sp = ctrl.update(t, p, v, state["q"], pending[-1] if pending else None, body_rate=state["w"],
+                             acceleration=state["a"])
             pending = []
             if str(sp.stage) == "abort":
                 break

@@ -322,11 +322,16 @@ def fly_arguments(config: SimConfig, seed: int, index: int, config_path: str, *,
     quad = trial_plant(config, seed, index, plant)
     world = CarWorld(sc, np.random.default_rng([seed, index]))
     ctrl = make_controller(method, sc, lib, quad, world)
-    planner = {k: v for k, v in ctrl.planner.settings.to_dict().items() if v is not None}  # (time_budget: a flag)
-    controller = {k: v for k, v in ctrl.settings.to_dict().items() if k not in ("state_latency", "actuation_delay")}
-    write_toml(config_path, {"controller": controller, "planner": planner,
-                             "estimator": ctrl.estimator.settings.to_dict()},
-               header="lodw fly --config: lodw sim's controller (lodwlib.sim.sitl.fly_arguments)")
+    tables = {"controller": {k: v for k, v in ctrl.settings.to_dict().items()
+                             if k not in ("state_latency", "actuation_delay")},
+              "estimator": ctrl.estimator.settings.to_dict()}
+    from ..planner import PlannerSettings
+
+    if ctrl.planner.settings != PlannerSettings(time_budget=None):
+        # a [planner] table replaces the bridge's PlannerSettings(time_budget=None) of --time-budget 0, and TOML has
+        # no None: the longest budget allowed (10 s; FindTime takes milliseconds) keeps it unbounded in effect
+        tables["planner"] = {**ctrl.planner.settings.to_dict(), "time_budget": 10.0}
+    write_toml(config_path, tables, header="lodw fly --config: lodw sim's controller (lodwlib.sim.sitl.fly_arguments)")
     hover = trial_hover_thrust(config, seed, index) if plant == "px4" else plant_hover_thrust(quad)
     round_trip = 0.0 if st.realtime else sc.steps(2.0 * st.delay) * sc.dt
     return ["--mass", repr(float(quad.mass)), "--hover-thrust", repr(hover), "--method", method,
@@ -508,10 +513,11 @@ class SitlVehicle:
         w = body_flu_to_frd(meas.body_rate)
         a = enu_to_ned(meas.acceleration) if meas.acceleration is not None else np.full(3, math.nan)
         cov = [math.nan] + [0.0] * 44  # "unknown" (the first element NaN)
-        return [mav.local_position_ned_encode(ms, *(float(x) for x in p), *(float(x) for x in v)),
-                mav.attitude_quaternion_encode(ms, *(float(x) for x in q), *(float(x) for x in w), [0.0] * 4),
+        # LOCAL_POSITION_NED last: a bridge computes when it arrives, with the attitude already there
+        return [mav.attitude_quaternion_encode(ms, *(float(x) for x in q), *(float(x) for x in w), [0.0] * 4),
                 mav.local_position_ned_cov_encode(us, 0, *(float(x) for x in p), *(float(x) for x in v),
-                                                  *(float(x) for x in a), cov)]
+                                                  *(float(x) for x in a), cov),
+                mav.local_position_ned_encode(ms, *(float(x) for x in p), *(float(x) for x in v))]
 
     @staticmethod
     def _target(mav: Any, mavlink: Any, det: Any, meas: Measurement, clock0: float) -> Any:
@@ -687,8 +693,10 @@ class SitlVehicle:
                     setpoints[-1] = (acting_delay, cmd)
                     answer_key, quiet = key, wall()
             link.wait(0.005)
-        # on a whole millisecond (so the stamps' rounding to ms does not depend on the wait), after every stamp sent
-        clock0 = math.ceil(max(vehicle_clock(), last_stamp + 1e-3) * 1e3) / 1e3
+        # the last state streamed stands for the trial's t = 0 state: t = 0 is its stamp plus the state latency, so
+        # the trial's states keep the stream's period (a bridge's compute schedule runs on); on a whole millisecond
+        # (the stamps' rounding to ms does not depend on the wait)
+        clock0 = math.ceil((last_stamp + latency * dt) * 1e3 - CLOCK_TOLERANCE) / 1e3
         meas = still
         last_setpoint_wall = wall()
         wall0 = wall()
