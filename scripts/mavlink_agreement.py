@@ -1,0 +1,113 @@
+"""Does the MAVLink bridge lose anything?  ``lodw fly`` against ``lodw sitl`` beside the same trials in-process.
+
+Usage::
+
+    python scripts/mavlink_agreement.py --runs 20 --seed 0 --plant px4 [--method ow+tr] [--first 0]
+        [--drop P] [--delay S] [--out trials.json]
+
+For each trial ``i`` of ``--first .. --first + runs - 1`` it runs ``lodw sitl --seed S --index i`` and
+``lodw fly`` as two processes on the loopback (the vehicle ``udpout:127.0.0.1:PORT``, the bridge
+``udpin:127.0.0.1:PORT``; lockstep), the bridge given ``lodw sim``'s controller settings for that trial
+(:func:`lodwlib.sim.sitl.fly_arguments`: the controller, estimator and planner settings, the delays, and the
+trial's hover-thrust estimate as ``--hover-thrust``, so the scenario's +-10 % hover-thrust error is carried by
+the bridge exactly as ``lodw sim``'s px4 plant draws it), and the same trial in-process
+(:func:`lodwlib.sim.run_trial`, the paper's scenario, :class:`~lodwlib.sim.simconfig.SimConfig`'s px4 plant).
+It prints every trial's two outcomes, both success rates with Wilson 95 % intervals
+(:func:`lodwlib.sim.wilson_interval`) and the paired discordance (exact McNemar, :func:`lodwlib.sim.mcnemar`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+from lodwlib.library import Library
+from lodwlib.sim import mcnemar, run_trial, wilson_interval
+from lodwlib.sim.simconfig import SimConfig
+from lodwlib.sim.sitl import fly_arguments
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: Wall-clock bounds (s) on one vehicle run and on the bridge after it.
+SITL_TIMEOUT, FLY_TIMEOUT = 600.0, 60.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def over_mavlink(cfg: SimConfig, seed: int, index: int, plant: str, method: str, folder: str,
+                 sitl_options: list[str]) -> tuple[dict, int, str]:
+    """One trial through lodw sitl + lodw fly: (the vehicle's JSON result, the bridge's exit code, its last line)."""
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    args = fly_arguments(cfg, seed, index, os.path.join(folder, f"fly-{index}.toml"), plant=plant, method=method)
+    fly = subprocess.Popen([sys.executable, "-m", "cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    try:
+        sitl = subprocess.run([sys.executable, "-m", "cli", "sitl", "--listen", f"udpout:127.0.0.1:{port}",
+                               "--plant", plant, "--seed", str(seed), "--index", str(index), *sitl_options],
+                              capture_output=True, text=True, cwd=ROOT, env=env, timeout=SITL_TIMEOUT)
+        _, err = fly.communicate(timeout=FLY_TIMEOUT)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+            fly.communicate()
+    if sitl.returncode != 0:
+        raise SystemExit(f"lodw sitl failed (exit {sitl.returncode}): {sitl.stderr.strip()}")
+    last = err.strip().splitlines()[-1] if err.strip() else ""
+    return json.loads(sitl.stdout.strip().splitlines()[-1]), int(fly.returncode), last
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first", type=int, default=0, help="first trial index")
+    ap.add_argument("--plant", choices=["px4", "rotorpy", "sagittal"], default="px4")
+    ap.add_argument("--method", default="ow+tr")
+    ap.add_argument("--drop", type=float, default=0.0)
+    ap.add_argument("--delay", type=float, default=0.0)
+    ap.add_argument("--out", default=None, help="write every trial's two outcomes to this JSON file")
+    args = ap.parse_args(argv)
+    cfg = SimConfig()
+    lib = Library.open()
+    plant = cfg.px4_factory() if args.plant == "px4" else args.plant
+    options = ["--drop", repr(args.drop), "--delay", repr(args.delay)]
+    print(f"# python scripts/mavlink_agreement.py --runs {args.runs} --seed {args.seed} --first {args.first} "
+          f"--plant {args.plant} --method {args.method} --drop {args.drop:g} --delay {args.delay:g}", flush=True)
+    rows = []
+    start = time.monotonic()
+    with tempfile.TemporaryDirectory() as folder:
+        for index in range(args.first, args.first + args.runs):
+            ref = run_trial(args.method, cfg.scenario, args.seed, index, lib, plant=plant)
+            out, code, last = over_mavlink(cfg, args.seed, index, args.plant, args.method, folder, options)
+            rows.append({"index": index, "sim": {"success": ref.success, "reason": ref.reason, "impact": ref.impact},
+                         "mavlink": out, "fly_exit": code, "fly_last_line": last})
+            print(f"trial {index:3d}: lodw sim {'success' if ref.success else ref.reason:<40} "
+                  f"lodw fly+sitl {out['reason']:<40} (fly exit {code}, missed {out['missed']})", flush=True)
+    sim = [r["sim"]["success"] for r in rows]
+    mav = [bool(r["mavlink"]["success"]) for r in rows]
+    n = len(rows)
+    for name, xs in (("lodw fly + lodw sitl", mav), ("lodw sim (in-process)", sim)):
+        lo, hi = wilson_interval(sum(xs), n)
+        print(f"{name:<22} {sum(xs):3d}/{n} = {sum(xs) / n:.2f}  Wilson 95% [{lo:.2f}, {hi:.2f}]")
+    test = mcnemar(mav, sim)
+    print(f"paired: {test['a_only']} trials perched only over MAVLink, {test['b_only']} only in lodw sim "
+          f"({n - test['a_only'] - test['b_only']} agree); exact McNemar p = {test['p_value']:.3f}")
+    print(f"# {time.monotonic() - start:.0f} s")
+    if args.out is not None:
+        with open(args.out, "w") as f:
+            json.dump({"seed": args.seed, "plant": args.plant, "method": args.method, "drop": args.drop,
+                       "delay": args.delay, "trials": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
