@@ -775,15 +775,18 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
               help="Probability of losing each packet, both directions (seeded by the trial).")
 @click.option("--delay", type=click.FloatRange(min=0.0, max=10.0), default=0.0, show_default=True,
               help="Hold each packet this long (s, the vehicle's clock), both directions.")
-@click.option("--step-timeout", type=click.FloatRange(min=0.0, min_open=True), default=0.25, show_default=True,
+@click.option("--step-timeout", type=click.FloatRange(min=0.0, min_open=True), default=0.1, show_default=True,
               help="Lockstep: longest wait for a setpoint per control period (s, wall clock).")
 @click.option("--link-timeout", type=click.FloatRange(min=0.0, min_open=True), default=2.0, show_default=True,
               help="End when no setpoint has arrived for this long (s, wall clock).")
+@click.option("--offboard-loss", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+              help="End when no setpoint has arrived for this long of the vehicle's clock (s; PX4's COM_OF_LOSS_T: "
+                   "the last setpoint is held until then).")
 @click.option("--start-timeout", type=click.FloatRange(min=0.0, min_open=True), default=60.0, show_default=True,
               help="End when no first setpoint arrives within this long (s, wall clock).")
 def sitl(url: str, plant: str, seed: int, index: int, config: str | None, state_noise: float | None,
          latency: float | None, library: str | None, realtime: bool, drop: float, delay: float, step_timeout: float,
-         link_timeout: float, start_timeout: float, **scenario_options: Any) -> None:
+         link_timeout: float, offboard_loss: float, start_timeout: float, **scenario_options: Any) -> None:
     """A MAVLink test vehicle: lodw sim's trial (--seed, --index) behind MAVLink, as PX4 presents it.
 
     Armed from the start, OFFBOARD once it has had setpoints for 1 s and the car has reached the speed at
@@ -794,7 +797,7 @@ def sitl(url: str, plant: str, seed: int, index: int, config: str | None, state_
 
     cfg = _scenario_config(config, state_noise, latency, scenario_options)
     settings = SitlSettings(realtime=realtime, drop=drop, delay=delay, step_timeout=step_timeout,
-                            link_timeout=link_timeout, start_timeout=start_timeout)
+                            link_timeout=link_timeout, offboard_loss=offboard_loss, start_timeout=start_timeout)
     if plant in ("rotorpy", "px4"):
         try:
             import rotorpy  # noqa: F401

@@ -11,10 +11,11 @@ by :mod:`lodwlib.mavlink.frames`):
 
 * ``HEARTBEAT``: ``MAV_TYPE_QUADROTOR``, ``MAV_AUTOPILOT_PX4``, armed (``MAV_MODE_FLAG_SAFETY_ARMED |
   MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``); PX4's custom mode AUTO.LOITER (main mode 4, sub mode 3) until it
-  reports OFFBOARD (main mode 6 in bits 16-23).  At 1 Hz of the vehicle's clock, at once when the mode changes,
-  and every :data:`RESEND_PERIOD` of wall time while it waits for the first setpoint.
-* ``LOCAL_POSITION_NED``, ``ATTITUDE_QUATERNION`` and ``LOCAL_POSITION_NED_COV`` (the last for its ``ax, ay,
-  az``: PX4's acceleration estimate, which :class:`~lodwlib.sim.sensors.StateSensors` models): the sensor
+  reports OFFBOARD (main mode 6 in bits 16-23).  At 1 Hz of the vehicle's clock, and at once when the mode
+  changes.
+* ``ATTITUDE_QUATERNION``, ``LOCAL_POSITION_NED_COV`` (for its ``ax, ay, az``: PX4's acceleration estimate,
+  which :class:`~lodwlib.sim.sensors.StateSensors` models; the covariance "unknown") and ``LOCAL_POSITION_NED``,
+  in this order: the sensor
   model's noisy, late state, stamped (``time_boot_ms``, ``time_usec``) with the time the true state was
   captured, so the ``state_latency`` shows as an old stamp.  In lockstep once per control period (the very
   measurement :func:`~lodwlib.sim.trial.run_trial`'s controller is handed, so that both see the same noise);
@@ -25,7 +26,7 @@ by :mod:`lodwlib.mavlink.frames`):
   detected contact point, ``q`` (:func:`~lodwlib.mavlink.frames.landing_target_quaternion`) rotating the
   target frame to local NED with the detected outward normal along its ``-z``.
 
-The vehicle's clock is the trial's clock plus :data:`BOOT_TIME` (its stamps are never zero).
+The vehicle's clock starts at :data:`BOOT_TIME` (its stamps are never zero); see **Clock** below.
 
 **What it flies**: ``SET_ATTITUDE_TARGET`` addressed to it (or to system/component 0), as PX4's offboard mode
 does: with the attitude-ignore bit (128) clear, the quaternion ``q`` (FRD -> NED, w first) and, unless its
@@ -42,18 +43,31 @@ start and enters OFFBOARD on its own schedule (below).
 
 **Clock.**
 
-* *Lockstep* (default): the trial's clock ``t = 0`` is the first setpoint.  Every control period the vehicle
-  sends its state, then waits (on the wall clock, at most :attr:`SitlSettings.step_timeout`; half way it
-  resends the state once) for a setpoint received after it sent the state, and steps the world by one control
-  period (``substeps`` integration steps).  Setpoints that arrived while it was stepping are stale and
-  dropped (the last is kept as the fallback); after a timed-out wait it steps with the last setpoint.  The
-  setpoint answered to the state of period ``t`` acts from ``t + compute_delay`` (rounded to the integration
-  step), as in :func:`~lodwlib.sim.trial.run_trial`, which also models the flight stack's compute delay: so
-  a bridge that answers every state is the trial's loop, bitwise the same world.
+* *Before the first setpoint* the world waits (the plant is not stepped) and the vehicle streams, once per
+  control period of wall time, the trial's first measurement (the one :func:`~lodwlib.sim.trial.run_trial`'s
+  controller is handed at ``t = 0``: a bridge holds the yaw of the first attitude it is told) on a running
+  clock, so a bridge sees a live vehicle; it answers TIMESYNC (``tc1`` its clock in ns) all along.  At the
+  first setpoint it stops streaming, takes the answers still in flight (until none new for
+  :data:`SETTLE_QUIET`, at most :data:`SETTLE_MAX`: the last is the first period's setpoint), and starts the
+  trial: ``t = 0`` is the last streamed state's stamp plus the state latency (rounded up to a whole ms), so
+  the trial's states continue the stream's period; :attr:`SitlResult.clock_offset` is that clock value.
+* *Lockstep* (default): every control period the vehicle sends its state (ATTITUDE_QUATERNION,
+  LOCAL_POSITION_NED_COV, then LOCAL_POSITION_NED, on which a bridge computes), waits on the wall clock (at
+  most :attr:`SitlSettings.step_timeout`; half way it resends the state once) for a setpoint received after
+  it sent the state, and steps the world by one control period (``substeps`` integration steps).  A setpoint
+  whose content repeats the last answer is taken for a bridge's resend (``lodw fly`` resends its last setpoint
+  when no new state came for a period of its own clock): the vehicle waits :data:`RESEND_GRACE` more for a fresh
+  one, and flies the resend if none comes.  Setpoints that arrived while it was stepping are stale (the last
+  is kept as the fallback); after a timed-out wait it steps with the last setpoint (counted in
+  :attr:`SitlResult.missed`).  The setpoint answered to the state of period ``t`` acts from ``t +
+  compute_delay`` (rounded to the integration step), as in :func:`~lodwlib.sim.trial.run_trial`, which also
+  models the flight stack's compute delay: a bridge that answers every state flies the trial's loop on the
+  trial's world (not bitwise: MAVLink carries float32 values and millisecond state stamps, and trials are
+  sensitive to them; ``tests/test_sitl.py`` measures it with the trial's own controller over MAVLink).
 * *Real time* (``realtime=True``): after the first setpoint the world steps with the wall clock (one
   integration step per ``dt`` of wall time; it runs flat out to catch up when it falls behind), polls the link
-  every step and flies a setpoint from the step it arrives (the link's and the bridge's real delays are the
-  compute delay).
+  every step, flies a setpoint from the step it arrives (the link's and the bridge's real delays are the
+  compute delay) and sends its state at :attr:`SitlSettings.state_rate`.
 
 **Start.** ``lodw sim``'s controller engages when the car first reaches ``start_speed_fraction`` of its speed
 (1.6 s into the paper's scenario).  The vehicle reports OFFBOARD at the first control period at which both
@@ -72,9 +86,10 @@ bridge's own packets.
 
 **End.** At the impact, the ground or the scenario's ``timeout`` (judged by
 :func:`~lodwlib.sim.trial.judge_step`, as ``lodw sim`` judges), or when no setpoint has arrived for
-:attr:`SitlSettings.link_timeout` (``"setpoint stream lost"``; a bridge that fails safe stops streaming) or
-none at all within :attr:`SitlSettings.start_timeout` (``"no setpoints"``).  A failed perch is a result
-(:class:`SitlResult`), not an error.
+:attr:`SitlSettings.offboard_loss` of its clock (PX4's ``COM_OF_LOSS_T``: the last setpoint is held until then)
+or :attr:`SitlSettings.link_timeout` of wall time (``"setpoint stream lost"``; a bridge that fails safe stops
+streaming), or none at all within :attr:`SitlSettings.start_timeout` (``"no setpoints"``).  A failed perch is a
+result (:class:`SitlResult`), not an error.
 """
 
 from __future__ import annotations
@@ -110,16 +125,14 @@ from .simconfig import SimConfig
 from .trial import judge_step, make_plant, start_pose
 from .world import CarWorld
 
-__all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_GRACE", "RESEND_PERIOD", "SETTLE_MAX", "SETTLE_QUIET",
-           "SITL_PLANTS", "SitlResult", "SitlSettings", "SitlVehicle", "fly_arguments", "make_sitl_plant", "open_link",
-           "plant_hover_thrust", "serve", "trial_hover_thrust", "trial_plant"]
+__all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_GRACE", "SETTLE_MAX", "SETTLE_QUIET", "SITL_PLANTS",
+           "STOPPED_AFTER", "STOPPED_POLL", "SitlResult", "SitlSettings", "SitlVehicle", "fly_arguments",
+           "make_sitl_plant", "open_link", "plant_hover_thrust", "serve", "trial_hover_thrust", "trial_plant"]
 
 #: The vehicle's clock at the trial's ``t = 0`` (s): its stamps are ``BOOT_TIME + t``.
 BOOT_TIME: float = 1.0
 #: Setpoints needed (s of the vehicle's clock) before it reports OFFBOARD (PX4 needs a setpoint stream first).
 OFFBOARD_AFTER: float = 1.0
-#: While waiting for the first setpoint the HEARTBEAT and the state are resent this often (s, wall clock).
-RESEND_PERIOD: float = 0.25
 #: The link-fault generator's third seed word (``default_rng([seed, index, LINK_STREAM])``).
 LINK_STREAM: int = 0x5171
 #: Plants the vehicle can fly.
@@ -136,6 +149,9 @@ RESEND_GRACE: float = 0.05
 #: After the first setpoint the vehicle stops streaming and takes the answers still in flight until none new has come
 #: for SETTLE_QUIET (s, wall), at most SETTLE_MAX: the last is the first period's setpoint.
 SETTLE_QUIET, SETTLE_MAX = 0.05, 0.2
+#: Lockstep: after this many control periods in a row without a setpoint the stream counts as stopped, and the
+#: vehicle polls for STOPPED_POLL (s, wall) per period instead of waiting step_timeout.
+STOPPED_AFTER, STOPPED_POLL = 3, 0.01
 #: Tolerance (s) on the vehicle's clock for "had setpoints for OFFBOARD_AFTER" (t accumulates dt).
 CLOCK_TOLERANCE: float = 1e-9
 
@@ -156,6 +172,11 @@ class SitlSettings(SettingsBase):
         Lockstep: the longest wall-clock wait for a setpoint per control period (then the last one is flown).
     link_timeout : s
         No setpoint for this long (wall clock) ends the run (``"setpoint stream lost"``).
+    offboard_loss : s
+        No setpoint for this long of the vehicle's clock ends the run (``"setpoint stream lost"``): PX4's
+        ``COM_OF_LOSS_T`` (default 1 s), after which PX4 leaves OFFBOARD for its failsafe.  Until then the last
+        setpoint is held (after :data:`STOPPED_AFTER` missed periods in a row, lockstep polls instead of waiting:
+        a bridge that stopped streaming, e.g. ``lodw fly`` once its perch is done, leaves the vehicle flying it).
     start_timeout : s
         No first setpoint within this long (wall clock) ends the run (``"no setpoints"``).
     state_rate : Hz
@@ -169,6 +190,7 @@ class SitlSettings(SettingsBase):
     delay: float = 0.0
     step_timeout: float = 0.1
     link_timeout: float = 2.0
+    offboard_loss: float = 1.0
     start_timeout: float = 60.0
     state_rate: float = 50.0
     system_id: int = 1
@@ -184,6 +206,7 @@ class SitlSettings(SettingsBase):
         s(self, "delay", as_finite_float(self.delay, "delay", 0.0, 10.0))
         s(self, "step_timeout", as_positive_float(self.step_timeout, "step_timeout", 60.0))
         s(self, "link_timeout", as_positive_float(self.link_timeout, "link_timeout", 3600.0))
+        s(self, "offboard_loss", as_positive_float(self.offboard_loss, "offboard_loss", 3600.0))
         s(self, "start_timeout", as_positive_float(self.start_timeout, "start_timeout", 3600.0))
         s(self, "state_rate", as_positive_float(self.state_rate, "state_rate", 1000.0))
         for name in ("system_id", "component_id"):
@@ -698,7 +721,7 @@ class SitlVehicle:
         # (the stamps' rounding to ms does not depend on the wait)
         clock0 = math.ceil((last_stamp + latency * dt) * 1e3 - CLOCK_TOLERANCE) / 1e3
         meas = still
-        last_setpoint_wall = wall()
+        last_setpoint_wall, last_setpoint_t, run_missed = wall(), 0.0, 0
         wall0 = wall()
         first = True
         while True:
@@ -726,6 +749,8 @@ class SitlVehicle:
                     answer: tuple[_Command, tuple] | None = None
                     answer_fresh = resent = False
                     start = seen = wall()
+                    # the stream stopped (STOPPED_AFTER periods missed in a row): poll, fly the held setpoint
+                    timeout = st.step_timeout if run_missed < STOPPED_AFTER else STOPPED_POLL
                     while True:
                         for cmd, key in take(link.receive()):
                             fresh = key != answer_key
@@ -736,20 +761,22 @@ class SitlVehicle:
                         now = wall()
                         if answer_fresh or (answer is not None and now - seen >= RESEND_GRACE):
                             break  # a fresh answer, or only the bridge's resend of the last one: fly it
-                        if now - start >= st.step_timeout:
+                        if now - start >= timeout:
                             break
-                        if not resent and now - start >= 0.5 * st.step_timeout:
+                        if not resent and now - start >= 0.5 * timeout:
                             send_all(batch)
                             resent = True
-                        link.wait(min(0.005, st.step_timeout - (now - start)))
+                        link.wait(min(0.005, timeout - (now - start)))
                     if answer is not None:
                         setpoints.append((n + acting_delay, answer[0]))
                         answer_key = answer[1]
-                        last_setpoint_wall = wall()
+                        last_setpoint_wall, last_setpoint_t, run_missed = wall(), t, 0
                     else:
                         counts["missed"] += 1
+                        run_missed += 1
                         setpoints.append((n + acting_delay, latest))
-                        if wall() - last_setpoint_wall > st.link_timeout:
+                        if (wall() - last_setpoint_wall > st.link_timeout
+                                or t - last_setpoint_t > st.offboard_loss + CLOCK_TOLERANCE):
                             return finish(False, "setpoint stream lost", None)
             first = False
             car.redraw()
@@ -778,8 +805,9 @@ class SitlVehicle:
                     for cmd, _ in got:
                         setpoints.append((n, cmd))
                     if got:
-                        last_setpoint_wall = wall()
-                    elif wall() - last_setpoint_wall > st.link_timeout:
+                        last_setpoint_wall, last_setpoint_t = wall(), t
+                    elif (wall() - last_setpoint_wall > st.link_timeout
+                          or t - last_setpoint_t > st.offboard_loss + CLOCK_TOLERANCE):
                         return finish(False, "setpoint stream lost", None)
                     if n % state_every == 0:
                         meas = sensor.measure(t)
