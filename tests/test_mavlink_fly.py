@@ -27,7 +27,7 @@ import pytest
 
 pytest.importorskip("pymavlink")
 
-from mavlink_vehicle import FakeVehicle, VehicleSetup, free_udp_port  # noqa: E402
+from mavlink_vehicle import FakeVehicle, LockstepWorld, VehicleSetup, free_udp_port  # noqa: E402
 from pymavlink.dialects.v20 import common  # noqa: E402
 
 from lodwlib import ControllerSettings, Library, PerchingController, Setpoint, Stage  # noqa: E402
@@ -222,10 +222,12 @@ def test_rate_mode_sends_body_rates(library: Library) -> None:
 
 
 def test_engages_after_armed_and_offboard_and_commands_only_when_asked(library: Library) -> None:
-    res, vehicle = _fly(library, VehicleSetup(stop_state_after=2.0), engage_after=0.3)
+    res, vehicle = _fly(library, VehicleSetup(stop_state_after=3.0), engage_after=1.0)
     assert vehicle is not None and res.engaged
     stages = list(res.samples["stage"])
     assert stages[0] == "follow" and stages[-1] != "follow"
+    engaged = res.samples["t_vehicle"][np.array(res.samples["engaged"], dtype=bool)][0]
+    assert engaged - res.samples["t_vehicle"][0] >= 0.4  # 1 s after the first report, the sync time before it
     assert not vehicle.messages("COMMAND_LONG")  # never arms or switches modes unasked
     # not armed: never engaged, and --arm / --offboard ask for it
     res, vehicle = _fly(library, VehicleSetup(stop_state_after=2.5, armed=False, offboard=False), engage_after=0.3,
@@ -249,6 +251,18 @@ def test_odometry_body_frd_velocity_is_converted(library: Library) -> None:
     p = res.samples["position"]
     t = res.samples["t_vehicle"]
     assert np.allclose(np.diff(p, axis=0), np.outer(np.diff(t), v), atol=1e-4)  # the same motion
+
+
+def test_local_position_ned_cov_carries_the_acceleration(library: Library) -> None:
+    """LOCAL_POSITION_NED_COV (time_usec, the estimator's acceleration): the state source once seen, and
+    its acceleration (NED -> ENU) goes to the controller instead of a differenced velocity."""
+    a = (0.3, -0.2, 0.5)
+    res, _ = _fly(library, VehicleSetup(covariance=True, acceleration=a, stop_state_after=2.0))
+    assert res.reason.startswith("vehicle state stale"), res.reason
+    acc = res.samples["acceleration"]
+    assert acc.shape[0] > 20 and np.allclose(acc, a, atol=1e-6)
+    res, _ = _fly(library, VehicleSetup(stop_state_after=2.0))  # LOCAL_POSITION_NED: none
+    assert np.all(np.isnan(res.samples["acceleration"]))
 
 
 @pytest.mark.parametrize("rate", [0.5, 2.0])
@@ -284,6 +298,25 @@ def test_a_reboot_fails_safe(library: Library) -> None:
     res, _ = _fly(library, VehicleSetup(reboot_after=2.0))
     assert res.exit_code == B.EXIT_FAILSAFE
     assert res.reason.startswith("the vehicle's clock went back by 123") and res.reason.endswith("(a reboot?)")
+
+
+def test_closed_loop_perch_through_the_bridge(library: Library) -> None:
+    """The idealised world (car, sagittal plant) behind MAVLink in lockstep: flown through the bridge, every
+    frame and the thrust normalisation in the loop, it perches inside the paper's box.  The world stops at
+    the impact, so the bridge, still in the attitude stage, ends on a stale state (exit 3)."""
+    port = free_udp_port()
+    world = LockstepWorld(port, seed=1, hover_thrust=0.4, wait=5.0)
+    # a generous stale timeout: two threads of one process on a loaded CI machine (the point here is the loop)
+    bridge = B.Bridge(_settings(port, engage_after=3.0, time_budget=None, hover_thrust=0.4, duration=40.0,
+                                stale_timeout=1.0), library=library)
+    world.start()
+    try:
+        res = bridge.run()
+    finally:
+        world.stop()
+    assert world.outcome == "success", (world.outcome, world.error, world.setpoints, world.impact, res.reason)
+    assert res.engaged and "attitude" in set(res.samples["stage"])
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale")
 
 
 # ---------------------------------------------------------------------- failsafes (in-process)
@@ -370,6 +403,31 @@ def test_done_exits_zero_after_the_hold(library: Library) -> None:
     assert res.samples["stage"][-1] == "done"
 
 
+class _Broken(_ContactOnEngage):
+    """A controller that raises after a few cycles (PerchingController never does: a stand-in for a bug)."""
+
+    def update(self, t: float, *args: object, **kw: object) -> Setpoint:
+        self.calls = getattr(self, "calls", 0) + 1
+        if self.calls > 10:
+            raise RuntimeError("boom")
+        return self.inner.update(t, *args, **kw)
+
+
+def test_an_internal_error_ends_in_the_failsafe(library: Library) -> None:
+    port = free_udp_port()
+    vehicle = FakeVehicle(port, VehicleSetup())
+    st = _settings(port)
+    bridge = B.Bridge(st, library=library,
+                      controller_factory=lambda cs: _Broken(PerchingController(st.mass, library=library, settings=cs)))
+    vehicle.start()
+    try:
+        res = bridge.run()
+    finally:
+        vehicle.stop()
+    assert res.exit_code == B.EXIT_FAILSAFE and res.reason == "internal error: RuntimeError: boom"
+    assert res.counts.get("climb_setpoints", 0) > 0
+
+
 # ---------------------------------------------------------------------- the CLI (subprocesses)
 
 def test_cli_bad_input_is_one_line_exit_2() -> None:
@@ -378,6 +436,19 @@ def test_cli_bad_input_is_one_line_exit_2() -> None:
                          (["--connect", "udpin:10.255.255.1:14540", "--mass", "1"], "cannot open")):
         code, out, err = _finish(_lodw("fly", *args))
         assert code == 2, (args, err)
+        line = _one_line(err)
+        assert line.startswith("lodw: error: ") and needle in line, line
+
+
+def test_cli_config_tables(tmp_path: pathlib.Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nope]\nx = 1\n")
+    delays = tmp_path / "delays.toml"
+    delays.write_text("[controller]\nstate_latency = 0.02\n")
+    for path, needle in ((bad, "unknown table(s) ['nope']"), (delays, "--state-latency")):
+        code, out, err = _finish(_lodw("fly", "--connect", "udpin:127.0.0.1:14540", "--mass", "1", "--config",
+                                       str(path)))
+        assert code == 2
         line = _one_line(err)
         assert line.startswith("lodw: error: ") and needle in line, line
 

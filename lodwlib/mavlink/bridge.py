@@ -7,8 +7,9 @@ wait bounded (``select`` with a timeout, never a blocking read):
 
 * **connect**: open the link (``mavutil.mavlink_connection``), wait at most ``connect_timeout``
   for the vehicle's first HEARTBEAT (``target_system``; an autopilot other than PX4 is refused)
-  and its first state (LOCAL_POSITION_NED, or ODOMETRY until one arrives, and
-  ATTITUDE_QUATERNION), then up to ``sync_time`` more for TIMESYNC round trips, and build the
+  and its first state (LOCAL_POSITION_NED -- or LOCAL_POSITION_NED_COV, whose acceleration the
+  controller then gets instead of differencing the velocity, or ODOMETRY until either arrives --
+  and ATTITUDE_QUATERNION), then up to ``sync_time`` more for TIMESYNC round trips, and build the
   controller with the delays it will see (below);
 * **run**: on each new state (at most one per control period of the vehicle's clock on average,
   :data:`COMPUTE_SLACK`) one :meth:`~lodwlib.PerchingController.update` with the detections that arrived
@@ -19,7 +20,8 @@ wait bounded (``select`` with a timeout, never a blocking read):
   armed and OFFBOARD; before that the controller FOLLOWs the surface (a level hover until the
   first detection).  The bridge never arms or switches modes unless asked (``arm``, ``offboard``).
 * **failsafe** (exit 3): the vehicle state or the detections stale for more than
-  ``stale_timeout`` (local clock: no new message for that long), a NaN or an invalid quaternion
+  ``stale_timeout`` (local clock: no new message for that long while the bridge listens: the time
+  a control cycle spends computing is not counted), a NaN or an invalid quaternion
   in them, the controller's ABORT, the vehicle leaving OFFBOARD or disarming during the perch,
   its clock going back (a reboot), or ``duration`` reached: a level climb setpoint
   (``climb_accel`` above hover) for ``climb_time``, then the stream stops, so that PX4's
@@ -52,13 +54,16 @@ none raises.
 from __future__ import annotations
 
 import collections
+import contextlib
 import dataclasses
+import io
 import logging
 import math
 import re
+import socket
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -374,6 +379,7 @@ class _State:
     stamp: float
     position: np.ndarray  # ENU
     velocity: np.ndarray  # ENU
+    acceleration: np.ndarray | None = None  # ENU (LOCAL_POSITION_NED_COV only)
 
 
 class Bridge:
@@ -433,9 +439,9 @@ class Bridge:
         self._heartbeat = False
         self._autopilot_component = 1
         self._armed = self._offboard = False
-        self._armed_offboard_since: float | None = None
         self._refused = ""
         self._lpn_seen = False
+        self._cov_seen = False
         self._position: _State | None = None
         self._attitude: np.ndarray | None = None  # xyzw FLU -> ENU
         self._attitude_stamp = math.nan
@@ -496,6 +502,12 @@ class Bridge:
             return self._finish(stop)
         except KeyboardInterrupt:
             return self._finish(_Stop(EXIT_INTERRUPTED, "interrupted (Ctrl-C)",
+                                      climb=self.controller is not None))
+        except Exception as exc:  # noqa: BLE001 - a bug of the bridge's own still ends in the failsafe
+            if isinstance(exc, LodwError) and self.controller is None:
+                raise  # bad input found before anything was streamed (exit 2)
+            log.debug("internal error", exc_info=True)
+            return self._finish(_Stop(EXIT_FAILSAFE, f"internal error: {type(exc).__name__}: {exc}",
                                       climb=self.controller is not None))
         finally:
             if self.conn is not None:
@@ -664,7 +676,15 @@ class Bridge:
         for early in dets[:-1]:
             c.estimator.update(early)
         sp = c.update(t, s.position, s.velocity, self._attitude, dets[-1] if dets else None,
-                      body_rate=self._body_rate)
+                      body_rate=self._body_rate, acceleration=s.acceleration)
+        busy = self.now() - now
+        # the time spent computing, not listening, does not count towards staleness (a lockstep vehicle
+        # sends its next state only once it has the setpoint); a cycle that long is a warning of its own
+        self._last_state_arrival += busy
+        self._last_detection_arrival += busy
+        if busy > self.settings.stale_timeout:
+            self._warn_once("slow", f"a control cycle took {busy:.2f} s, longer than --stale-timeout "
+                                    f"{self.settings.stale_timeout:g} s (the planner's --time-budget bounds it)")
         self._last_sp = sp
         if sp.stage == Stage.ABORT:
             raise _Stop(EXIT_FAILSAFE, f"controller {sp.reason}")
@@ -681,6 +701,7 @@ class Bridge:
         row["latency"].append(lat)
         row["position"].append(s.position)
         row["velocity"].append(s.velocity)
+        row["acceleration"].append(s.acceleration if s.acceleration is not None else np.full(3, math.nan))
         row["attitude"].append(self._attitude)
         row["detections"].append(len(dets))
         row["detection_time"].append(dets[-1].time if dets else math.nan)
@@ -730,7 +751,8 @@ class Bridge:
 
     def _safe_send(self, send: Callable[[], None]) -> None:
         try:
-            send()
+            with self._quiet():
+                send()
         except Exception as exc:  # noqa: BLE001 - a send error (unreachable port) is counted, not raised
             self.counts["send_errors"] += 1
             log.debug("send failed: %s", exc)
@@ -800,7 +822,24 @@ class Bridge:
             time.sleep(max(0.0, min(timeout, MAX_WAIT)))
 
     # ------------------------------------------------------------------ receive
+    @contextlib.contextmanager
+    def _quiet(self) -> Iterator[None]:
+        """pymavlink's transports print (``EOF on TCP socket``, once per read after the peer closed): their
+        output is caught, and a closed TCP link becomes a failsafe reason."""
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink):
+            yield
+        text = sink.getvalue()
+        if text:
+            self.counts["transport_messages"] += 1
+            if ("EOF" in text or "reset or closed" in text) and not self._bad:
+                self._bad = "the vehicle closed the connection"
+
     def _poll(self) -> None:
+        with self._quiet():
+            self._read()
+
+    def _read(self) -> None:
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
                 msg = self.conn.recv_msg()
@@ -868,8 +907,10 @@ class Bridge:
             return False
         return True
 
-    def _accept_state(self, stamp: float, p_ned: np.ndarray, v_ned: np.ndarray, now: float) -> None:
-        self._position = _State(stamp, ned_to_enu(p_ned), ned_to_enu(v_ned))
+    def _accept_state(self, stamp: float, p_ned: np.ndarray, v_ned: np.ndarray, now: float,
+                      a_ned: np.ndarray | None = None) -> None:
+        a = ned_to_enu(a_ned) if a_ned is not None and np.all(np.isfinite(a_ned)) else None
+        self._position = _State(stamp, ned_to_enu(p_ned), ned_to_enu(v_ned), a)
         self._last_state_stamp = stamp
         self._last_state_arrival = now
         self._new_state = True
@@ -878,7 +919,21 @@ class Bridge:
         if self._armed and self._offboard and not self._engaged and math.isnan(self._engage_at):
             self._engage_at = stamp + self.settings.engage_after
 
+    def _on_local_position_cov(self, msg: Any, now: float) -> None:
+        """LOCAL_POSITION_NED_COV: the state with the estimator's acceleration (NaN: none), the state source
+        once it has been seen."""
+        vals = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
+        if not np.all(np.isfinite(vals)):
+            self._bad = "NaN in LOCAL_POSITION_NED_COV"
+            return
+        stamp = msg.time_usec * 1e-6
+        self._cov_seen = True
+        if self._new_stamp(stamp, now, "LOCAL_POSITION_NED_COV"):
+            self._accept_state(stamp, vals[:3], vals[3:], now, np.array([msg.ax, msg.ay, msg.az], dtype=float))
+
     def _on_local_position(self, msg: Any, now: float) -> None:
+        if self._cov_seen:
+            return  # LOCAL_POSITION_NED_COV is the state source once it has been seen
         vals = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
         if not np.all(np.isfinite(vals)):
             self._bad = "NaN in LOCAL_POSITION_NED"
@@ -889,8 +944,8 @@ class Bridge:
             self._accept_state(stamp, vals[:3], vals[3:], now)
 
     def _on_odometry(self, msg: Any, now: float) -> None:
-        if self._lpn_seen:
-            return  # LOCAL_POSITION_NED is the state source once it has been seen
+        if self._lpn_seen or self._cov_seen:
+            return  # LOCAL_POSITION_NED(_COV) is the state source once it has been seen
         if msg.frame_id != MAV_FRAME_LOCAL_NED or msg.child_frame_id not in (MAV_FRAME_BODY_FRD, MAV_FRAME_LOCAL_NED):
             self._warn_once("odometry", f"ODOMETRY ignored: frame_id {msg.frame_id}, child_frame_id "
                                         f"{msg.child_frame_id} (lodw fly reads MAV_FRAME_LOCAL_NED with a "
@@ -985,6 +1040,7 @@ class Bridge:
 _HANDLERS: dict[str, Callable[[Bridge, Any, float], None]] = {
     "HEARTBEAT": Bridge._on_heartbeat,
     "LOCAL_POSITION_NED": Bridge._on_local_position,
+    "LOCAL_POSITION_NED_COV": Bridge._on_local_position_cov,
     "ODOMETRY": Bridge._on_odometry,
     "ATTITUDE_QUATERNION": Bridge._on_attitude,
     "LANDING_TARGET": Bridge._on_landing_target,
@@ -1011,7 +1067,9 @@ def _open(settings: FlySettings, clock: Callable[[], float], t0: float) -> Any:
     tcp = url.startswith("tcp:")
     last = ""
     while True:
-        try:
+        previous = socket.getdefaulttimeout()
+        try:  # a TCP connect to a host that never answers would block for minutes: bounded by the timeout
+            socket.setdefaulttimeout(max(0.1, settings.connect_timeout - (clock() - t0)))
             conn = mavutil.mavlink_connection(url, source_system=settings.source_system,
                                               source_component=settings.source_component, retries=0,
                                               autoreconnect=False)
@@ -1019,11 +1077,15 @@ def _open(settings: FlySettings, clock: Callable[[], float], t0: float) -> Any:
         except (ConnectionRefusedError, ConnectionResetError, TimeoutError) as exc:
             if not tcp:
                 raise LodwError(f"cannot open {url!r}: {exc.strerror or exc}") from exc
-            last = exc.strerror or str(exc)
+            last = exc.strerror or ("no answer" if isinstance(exc, TimeoutError) else str(exc))
         except OSError as exc:
             raise LodwError(f"cannot open {url!r}: {exc.strerror or exc}") from exc
+        except ImportError as exc:  # pyserial, for a serial device
+            raise LodwError(f"cannot open {url!r}: serial links need pyserial (pip install pyserial)") from exc
         except Exception as exc:  # noqa: BLE001 - pymavlink raises what its transports raise
             raise LodwError(f"cannot open {url!r}: {type(exc).__name__}: {exc}") from exc
+        finally:
+            socket.setdefaulttimeout(previous)
         if clock() - t0 >= settings.connect_timeout:
             raise _Stop(EXIT_FAILSAFE, f"cannot connect to {url}: {last.lower()} for {settings.connect_timeout:g} s "
                                        "(--connect-timeout)", climb=False)
@@ -1046,7 +1108,8 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
 
     Columns (group ``fly``): ``t_local`` (s since the start, local clock), ``t_vehicle`` (the state's
     stamp, s, vehicle clock), ``latency`` (s, the state's age when computed, as the clock mapping
-    measures it), ``position``, ``velocity`` ``(n, 3)`` (ENU), ``attitude`` ``(n, 4)`` (``[x, y, z, w]``
+    measures it), ``position``, ``velocity``, ``acceleration`` ``(n, 3)`` (ENU; the acceleration NaN
+    unless LOCAL_POSITION_NED_COV carried one), ``attitude`` ``(n, 4)`` (``[x, y, z, w]``
     FLU -> ENU), ``detections`` (how many arrived for the cycle), ``detection_time`` (the last one's capture
     time, vehicle clock; NaN without one), ``stage``, ``reason``, ``thrust`` (N),
     ``setpoint_attitude`` ``(n, 4)``, ``setpoint_body_rate`` ``(n, 3)`` (FLU), and what was sent:
@@ -1059,10 +1122,10 @@ def write_fly_log(path: str, result: FlyResult, settings: FlySettings) -> None:
     from ..storage import write_table
 
     n = len(result.samples.get("t_local", ()))
-    shapes = {"position": (0, 3), "velocity": (0, 3), "attitude": (0, 4), "setpoint_attitude": (0, 4),
-              "setpoint_body_rate": (0, 3), "q_ned": (0, 4), "rate_frd": (0, 3)}
+    shapes = {"position": (0, 3), "velocity": (0, 3), "acceleration": (0, 3), "attitude": (0, 4),
+              "setpoint_attitude": (0, 4), "setpoint_body_rate": (0, 3), "q_ned": (0, 4), "rate_frd": (0, 3)}
     cols: dict[str, np.ndarray] = {}
-    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "attitude", "detections",
+    for name in ("t_local", "t_vehicle", "latency", "position", "velocity", "acceleration", "attitude", "detections",
                  "detection_time", "stage",
                  "reason", "thrust", "setpoint_attitude", "setpoint_body_rate", "type_mask", "q_ned", "rate_frd",
                  "thrust_normalised", "engaged"):
