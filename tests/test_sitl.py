@@ -261,6 +261,21 @@ def test_a_stream_that_stops_ends_the_run(library: Library) -> None:
     assert res.reason == "setpoint stream lost" and res.setpoints == 10 and res.missed >= 1
 
 
+def test_real_time_streams_the_state_at_its_rate(library: Library) -> None:
+    sc = Scenario(timeout=0.3, fluct_std=0.0, bump_std=0.0, vel_fluct_y=0.0, vel_fluct_z=0.0)
+    vehicle = SitlVehicle(sc, 0, 0, library=library, plant="sagittal", settings=SitlSettings(realtime=True))
+    served = Served(vehicle)
+    log = hover_client(served, plant_hover_thrust(SagittalPlant()))
+    res = served.finish()
+    assert res.reason == "timeout" and res.realtime and res.clock_offset is not None
+    stamps = np.array([m.time_boot_ms for m in log["state"]]) / 1e3
+    trial = stamps[stamps > res.clock_offset + 0.05]
+    assert np.all(np.diff(stamps) > 0)
+    assert np.allclose(np.diff(trial), 1.0 / vehicle.settings.state_rate, atol=1.5e-3)  # 50 Hz on the step grid
+    p = np.array([[m.x, m.y, m.z] for m in log["state"]])
+    assert np.max(np.linalg.norm(p - p[0], axis=1)) < 0.3  # hovering
+
+
 def test_malformed_and_foreign_setpoints_are_ignored(library: Library) -> None:
     vehicle = SitlVehicle(Scenario(timeout=0.2), 0, 0, library=library, plant="sagittal")
     served = Served(vehicle)

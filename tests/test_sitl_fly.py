@@ -78,6 +78,10 @@ def test_lodw_fly_perches_against_lodw_sitl(tmp_path: Any) -> None:
     check_bridge_ended(code, err)
     assert out["success"] == ref.success and out["reason"] == "success", out
     assert out["missed"] == 0 and out["ignored"] == 0 and out["offboard_time"] is not None
+    # the same perch, within the MAVLink quantisation (float32 values, millisecond stamps)
+    assert ref.impact is not None
+    for key, tol in (("p_ry", 0.02), ("v_r_tau", 0.15), ("v_rn", 0.1), ("phi_error", 0.03), ("time", 0.02)):
+        assert out["impact"][key] == pytest.approx(ref.impact[key], abs=tol), key
 
 
 @pytest.mark.slow
