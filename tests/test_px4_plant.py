@@ -273,6 +273,19 @@ def test_estimate_is_drawn_within_its_error_from_the_plants_generator():
     assert rng.bit_generator.state == before  # spawned: the trial's own stream is not advanced
 
 
+
+def test_measured_lag_does_not_depend_on_the_trials_draw():
+    """The attitude lead is measured on the nominal vehicle, not on the first trial's hover-thrust draw."""
+    from lodwlib.sim.response import step_delay
+    from lodwlib.sim.trial import plant_attitude_lag
+
+    low, high = Px4Plant(hover_thrust_bias=-0.09), Px4Plant(hover_thrust_bias=0.09, mode="attitude")
+    assert low.nominal().hover_thrust_estimate == low.hover_thrust
+    lag_low, lag_high = step_delay(low.nominal()), step_delay(high.nominal())
+    assert lag_low == lag_high
+    assert step_delay(low) != step_delay(high)  # the draw itself does change the response a little
+    assert plant_attitude_lag(high) == lag_low
+
 @pytest.mark.parametrize("fac, exponent", [(1.0, 1.0), (0.0, 2.0)])
 def test_thrust_model_factor(fac, exponent):
     """THR_MDL_FAC = 1 linearises an ESC that sets the rotor speed; 0 leaves thrust quadratic in the signal."""
@@ -395,3 +408,21 @@ def test_closed_loop_trials_complete():
         assert r.impact is None or all(math.isfinite(v) for v in r.impact.values())
     print(f"px4 closed loop, ow+tr, seed 0, trials 0-2: {sum(r.success for r in results)}/3 successes "
           f"({[r.reason for r in results]})")
+
+
+def test_rate_mode_closed_loop_flies_the_controllers_own_attitude_loop():
+    """In offboard rate mode the plant ignores the attitude: the controller's rate command (its attitude feedback)
+    alone keeps the vehicle upright and near the follow point until the perch starts."""
+    lib = Library.open()
+    sc = Scenario(offboard_mode="rate")
+    log = TrialLog()
+    r = run_trial("ow+tr", sc, 0, 0, lib, plant="px4", log=log)
+    assert isinstance(r, TrialResult)
+    follow = [k for k, s in enumerate(log.status) if s == "following"]
+    assert len(follow) > 30
+    roll = np.abs(np.array(log.roll)[follow])
+    assert roll.max() < math.radians(30.0)
+    rel = np.array([q[:3] - s for q, s in zip(log.quad, log.surface, strict=True)])[follow]
+    assert np.all(np.abs(rel[-1] - [0.0, -sc.start_behind, sc.start_above]) < 0.5)
+    with pytest.raises(InvalidInputError, match="attitudes only"):
+        run_trial("ow+tr", sc, 0, 0, lib, plant="sagittal")

@@ -301,7 +301,7 @@ def make_sitl_plant(name: str, scenario: Scenario, rng: np.random.Generator, con
     from .px4_plant import Px4Params, Px4Plant, Px4Vehicle
 
     cfg = config if config is not None else SimConfig(scenario)
-    return Px4Plant(Px4Vehicle.from_dict(cfg.vehicle), Px4Params.from_dict(cfg.px4), mode=cfg.mode,
+    return Px4Plant(Px4Vehicle.from_dict(cfg.vehicle), Px4Params.from_dict(cfg.px4), mode=scenario.offboard_mode,
                     rng=rng.spawn(1)[0], hover_thrust_bias=0.0)
 
 
