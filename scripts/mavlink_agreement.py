@@ -30,7 +30,7 @@ import time
 from lodwlib.library import Library
 from lodwlib.sim import mcnemar, run_trial, wilson_interval
 from lodwlib.sim.simconfig import SimConfig
-from lodwlib.sim.sitl import fly_arguments
+from lodwlib.sim.sitl import SitlSettings, fly_arguments
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Wall-clock bounds (s) on one vehicle run and on the bridge after it.
@@ -44,11 +44,13 @@ def free_port() -> int:
 
 
 def over_mavlink(cfg: SimConfig, seed: int, index: int, plant: str, method: str, folder: str,
-                 sitl_options: list[str]) -> tuple[dict, int, str]:
+                 link: SitlSettings) -> tuple[dict, int, str]:
     """One trial through lodw sitl + lodw fly: (the vehicle's JSON result, the bridge's exit code, its last line)."""
     port = free_port()
     env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    args = fly_arguments(cfg, seed, index, os.path.join(folder, f"fly-{index}.toml"), plant=plant, method=method)
+    args = fly_arguments(cfg, seed, index, os.path.join(folder, f"fly-{index}.toml"), plant=plant, method=method,
+                         settings=link)  # (the bridge is told the lockstep round trip of --delay)
+    sitl_options = ["--drop", repr(link.drop), "--delay", repr(link.delay)]
     fly = subprocess.Popen([sys.executable, "-m", "cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     try:
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     cfg = SimConfig()
     lib = Library.open()
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
-    options = ["--drop", repr(args.drop), "--delay", repr(args.delay)]
+    link = SitlSettings(drop=args.drop, delay=args.delay)
     print(f"# python scripts/mavlink_agreement.py --runs {args.runs} --seed {args.seed} --first {args.first} "
           f"--plant {args.plant} --method {args.method} --drop {args.drop:g} --delay {args.delay:g}", flush=True)
     rows = []
@@ -88,7 +90,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as folder:
         for index in range(args.first, args.first + args.runs):
             ref = run_trial(args.method, cfg.scenario, args.seed, index, lib, plant=plant)
-            out, code, last = over_mavlink(cfg, args.seed, index, args.plant, args.method, folder, options)
+            out, code, last = over_mavlink(cfg, args.seed, index, args.plant, args.method, folder, link)
             rows.append({"index": index, "sim": {"success": ref.success, "reason": ref.reason, "impact": ref.impact},
                          "mavlink": out, "fly_exit": code, "fly_last_line": last})
             print(f"trial {index:3d}: lodw sim {'success' if ref.success else ref.reason:<40} "

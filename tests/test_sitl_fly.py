@@ -26,7 +26,7 @@ pytest.importorskip("pymavlink")
 from lodwlib.library import Library  # noqa: E402
 from lodwlib.sim import run_trial  # noqa: E402
 from lodwlib.sim.simconfig import SimConfig  # noqa: E402
-from lodwlib.sim.sitl import fly_arguments  # noqa: E402
+from lodwlib.sim.sitl import SitlSettings, fly_arguments  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Wall-clock bounds (s) on the vehicle and on the bridge after the vehicle ended.
@@ -41,12 +41,16 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def fly_pair(tmp_path: Any, seed: int, index: int, plant: str, *sitl_options: str) -> tuple[dict, int, int, str]:
+def fly_pair(tmp_path: Any, seed: int, index: int, plant: str, drop: float = 0.0,
+             delay: float = 0.0) -> tuple[dict, int, int, str]:
     """Run one trial through ``lodw sitl`` + ``lodw fly``: (the vehicle's JSON, its exit code, the bridge's, its
     stderr)."""
     port = free_port()
     env = {**os.environ, "PYTHONPATH": ROOT}
-    args = fly_arguments(SimConfig(), seed, index, str(tmp_path / f"fly-{seed}-{index}.toml"), plant=plant)
+    link = SitlSettings(drop=drop, delay=delay)
+    args = fly_arguments(SimConfig(), seed, index, str(tmp_path / f"fly-{seed}-{index}.toml"), plant=plant,
+                         settings=link)
+    sitl_options = ["--drop", repr(drop), "--delay", repr(delay)]
     fly = subprocess.Popen([sys.executable, "-m", "cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
     try:
@@ -97,7 +101,7 @@ def test_lodw_fly_perches_against_lodw_sitl_on_the_px4_plant(tmp_path: Any) -> N
 
 
 def test_a_lossy_late_link_perches_or_fails_safe_and_never_hangs(tmp_path: Any) -> None:
-    out, _, code, err = fly_pair(tmp_path, 0, 1, "sagittal", "--drop", "0.1", "--delay", "0.03")
+    out, _, code, err = fly_pair(tmp_path, 0, 1, "sagittal", drop=0.1, delay=0.03)
     check_bridge_ended(code, err)
     assert out["reason"] in REASONS or out["reason"].startswith("impact outside the box"), out
     assert out["dropped_out"] > 0 and out["dropped_in"] > 0
