@@ -1,17 +1,14 @@
-"""The ``lodw fly`` configuration of the controller ``lodw sim`` flies: a ``--config`` TOML and the flags.
+"""The ``lodw fly`` configuration of the controller ``lodw sim`` flies for one trial: a ``--config`` TOML and the flags.
 
 ``lodw sim`` builds its controller with :func:`lodwlib.sim.trial.make_controller` from the scenario and the
-plant (follow offsets, gains, the plant's measured attitude lead and rotor lag, the estimator's noise, the
-planner's family, no FindTime budget).  To fly the same controller through the bridge (the closing note of
-issue 13: ``lodw fly`` against ``lodw sitl`` beside ``lodw sim``), give ``lodw fly`` these settings::
+trial's plant (follow offsets, gains, the plant's measured attitude lead and rotor lag, the estimator's noise,
+the planner's family, no FindTime budget).  :func:`lodwlib.sim.sitl.fly_arguments` turns that into ``lodw fly``
+options (it is what ``scripts/mavlink_agreement.py`` and the end-to-end tests use); this prints them::
 
-    python scripts/fly_config.py --plant px4 --out fly.toml
-    lodw fly --connect ... --config fly.toml $(python scripts/fly_config.py --plant px4 --flags)
+    lodw fly --connect udpin:127.0.0.1:14540 $(python scripts/fly_config.py --plant px4 --out fly.toml)
 
-The ``[controller]`` table leaves out the delays (the bridge's own options); ``--flags`` prints ``--mass``,
-``--method``, ``--rate``, ``--time-budget 0`` (deterministic, as ``lodw sim``), the delays the scenario's
-controller is told (``--state-latency``, ``--actuation-delay``) and, for the px4 plant, ``--hover-thrust``
-(the vehicle's MPC_THR_HOVER).
+``--seed``/``--index`` pick the trial (its drawn hover-thrust error is the ``--hover-thrust`` given; against a
+real vehicle, pass its MPC_THR_HOVER instead); ``--config`` is ``lodw sim``'s TOML.
 """
 
 from __future__ import annotations
@@ -19,14 +16,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-
-from lodwlib import Library
-from lodwlib._toml import dumps
-from lodwlib.sim.scenario import Scenario
-from lodwlib.sim.simconfig import load_sim_config
-from lodwlib.sim.trial import make_controller, make_plant
-from lodwlib.sim.world import CarWorld
+from lodwlib.sim.simconfig import SimConfig, load_sim_config
+from lodwlib.sim.sitl import fly_arguments
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,39 +26,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--method", default="ow+tr")
     ap.add_argument("--config", default=None, help="lodw sim's --config TOML (default: Scenario())")
     ap.add_argument("--library", default=None)
-    ap.add_argument("--out", default=None, help="write the TOML here (default: print it)")
-    ap.add_argument("--flags", action="store_true", help="print the lodw fly flags instead of the TOML")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--index", type=int, default=0)
+    ap.add_argument("--out", required=True, help="the lodw fly --config TOML to write")
     args = ap.parse_args(argv)
-    cfg = load_sim_config(args.config) if args.config is not None else None
-    sc = cfg.scenario if cfg is not None else Scenario()
-    lib = Library.open(args.library)
-    rng = np.random.default_rng([0, 0])
-    world = CarWorld(sc, rng)
-    plant = cfg.px4_factory()(sc, rng) if (cfg is not None and args.plant == "px4") else \
-        make_plant(args.plant, rng, sc.heading, sc)
-    ctrl = make_controller(args.method, sc, lib, plant, world)
-    controller = {k: v for k, v in ctrl.settings.to_dict().items() if k not in ("state_latency", "actuation_delay")}
-    estimator = getattr(ctrl.estimator, "settings", None)
-    tables = {"controller": controller, "planner": ctrl.planner.settings.to_dict()}
-    if estimator is not None:
-        tables["estimator"] = estimator.to_dict()
-    tables["planner"].pop("time_budget", None)  # None: --time-budget 0
-    if args.flags:
-        flags = ["--mass", f"{plant.mass:.9g}", "--method", ctrl.method, "--rate", f"{sc.rate:g}",
-                 "--time-budget", "0", "--state-latency", f"{ctrl.settings.state_latency:.9g}",
-                 "--actuation-delay", f"{ctrl.settings.actuation_delay:.9g}"]
-        if args.plant == "px4":
-            from lodwlib.sim.px4_plant import px4_parameters
-
-            flags += ["--hover-thrust", f"{px4_parameters(plant.airframe, plant.px4)['MPC_THR_HOVER']:.9g}"]
-        print(" ".join(flags))
-        return 0
-    text = dumps(tables, header=f"lodw fly --config for the controller lodw sim flies ({args.plant}, {ctrl.method})")
-    if args.out is None:
-        sys.stdout.write(text)
-    else:
-        with open(args.out, "w", encoding="utf-8") as fh:
-            fh.write(text)
+    cfg = load_sim_config(args.config) if args.config is not None else SimConfig()
+    print(" ".join(fly_arguments(cfg, args.seed, args.index, args.out, plant=args.plant, method=args.method,
+                                 library=args.library)))
     return 0
 
 
