@@ -680,7 +680,7 @@ def _scenario_config(config: str | None, state_noise: float | None, latency: flo
 @click.option("--plant", type=click.Choice(["sagittal", "rotorpy", "px4"]), default="sagittal", show_default=True,
               help="rotorpy and px4 (PX4's cascade on RotorPy at the rotor level) need lodwlib[rotorpy].")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
-              help="TOML file: [scenario], [vehicle], [px4], [plant] tables (explicit options override it).")
+              help="TOML file: [scenario], [vehicle], [px4] tables (explicit options override it).")
 @_scenario_options
 @click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
               help="Library file (default: the shipped library).")
@@ -769,7 +769,7 @@ def sim(method: str, trials: int, seed: int, jobs: int, backend: str, scheduler:
 @click.option("--index", type=click.IntRange(min=0), default=0, show_default=True,
               help="The trial's index (lodw sim's trial i of --seed).")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
-              help="TOML file: [scenario], [vehicle], [px4], [plant] tables (explicit options override it).")
+              help="TOML file: [scenario], [vehicle], [px4] tables (explicit options override it).")
 @_scenario_options
 @click.option("--library", "library", type=click.Path(dir_okay=False), default=None,
               help="Library whose contact offset and ground height judge the impact (default: the shipped one).")

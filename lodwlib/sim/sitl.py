@@ -290,9 +290,10 @@ def plant_hover_thrust(plant: Plant) -> float:
 def make_sitl_plant(name: str, scenario: Scenario, rng: np.random.Generator, config: SimConfig | None = None) -> Plant:
     """The vehicle's plant: :func:`~lodwlib.sim.trial.make_plant`'s, the px4 one with no hover-thrust error.
 
-    ``"px4"`` is built from ``config``'s ``[vehicle]``, ``[px4]`` and ``[plant]`` tables (as ``lodw sim
-    --config`` builds it) off a child of ``rng`` (as :class:`~lodwlib.sim.px4_plant.Px4PlantFactory`), but
-    with ``hover_thrust_bias = 0``: it flies the normalised thrust it receives.
+    ``"px4"`` is built from ``config``'s ``[vehicle]`` and ``[px4]`` tables and its scenario's
+    ``offboard_mode`` (as ``lodw sim --config`` builds it) off a child of ``rng`` (as
+    :class:`~lodwlib.sim.px4_plant.Px4PlantFactory`), but with ``hover_thrust_bias = 0``: it flies the
+    normalised thrust it receives.
     """
     if name not in SITL_PLANTS:
         raise InvalidInputError(f"plant must be one of {list(SITL_PLANTS)}, got {name!r}")
