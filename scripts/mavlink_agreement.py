@@ -21,8 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,42 +28,9 @@ import time
 from lodwlib.library import Library
 from lodwlib.sim import mcnemar, run_trial, wilson_interval
 from lodwlib.sim.simconfig import SimConfig
-from lodwlib.sim.sitl import SitlSettings, fly_arguments
+from lodwlib.sim.sitl import SitlSettings, fly_against_sitl
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-#: Wall-clock bounds (s) on one vehicle run and on the bridge after it.
-SITL_TIMEOUT, FLY_TIMEOUT = 600.0, 60.0
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def over_mavlink(cfg: SimConfig, seed: int, index: int, plant: str, method: str, folder: str,
-                 link: SitlSettings) -> tuple[dict, int, str]:
-    """One trial through lodw sitl + lodw fly: (the vehicle's JSON result, the bridge's exit code, its last line)."""
-    port = free_port()
-    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    args = fly_arguments(cfg, seed, index, os.path.join(folder, f"fly-{index}.toml"), plant=plant, method=method,
-                         settings=link)  # (the bridge is told the lockstep round trip of --delay)
-    sitl_options = ["--drop", repr(link.drop), "--delay", repr(link.delay)]
-    fly = subprocess.Popen([sys.executable, "-m", "cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
-    try:
-        sitl = subprocess.run([sys.executable, "-m", "cli", "sitl", "--listen", f"udpout:127.0.0.1:{port}",
-                               "--plant", plant, "--seed", str(seed), "--index", str(index), *sitl_options],
-                              capture_output=True, text=True, cwd=ROOT, env=env, timeout=SITL_TIMEOUT)
-        _, err = fly.communicate(timeout=FLY_TIMEOUT)
-    finally:
-        if fly.poll() is None:
-            fly.kill()
-            fly.communicate()
-    if sitl.returncode != 0:
-        raise SystemExit(f"lodw sitl failed (exit {sitl.returncode}): {sitl.stderr.strip()}")
-    last = err.strip().splitlines()[-1] if err.strip() else ""
-    return json.loads(sitl.stdout.strip().splitlines()[-1]), int(fly.returncode), last
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -87,10 +52,14 @@ def main(argv: list[str] | None = None) -> None:
           f"--plant {args.plant} --method {args.method} --drop {args.drop:g} --delay {args.delay:g}", flush=True)
     rows = []
     start = time.monotonic()
+    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}  # this checkout's cli
     with tempfile.TemporaryDirectory() as folder:
         for index in range(args.first, args.first + args.runs):
             ref = run_trial(args.method, cfg.scenario, args.seed, index, lib, plant=plant)
-            out, code, last = over_mavlink(cfg, args.seed, index, args.plant, args.method, folder, link)
+            pair = fly_against_sitl(cfg, args.seed, index, folder, plant=args.plant, method=args.method,
+                                    settings=link, env=env, command=(sys.executable, "-m", "cli"))
+            out, code = pair.vehicle, pair.fly_exit
+            last = pair.fly_stderr.strip().splitlines()[-1] if pair.fly_stderr.strip() else ""
             rows.append({"index": index, "sim": {"success": ref.success, "reason": ref.reason, "impact": ref.impact},
                          "mavlink": out, "fly_exit": code, "fly_last_line": last})
             print(f"trial {index:3d}: lodw sim {'success' if ref.success else ref.reason:<40} "

@@ -12,10 +12,7 @@ PX4 SITL sends to an offboard program on 14540).
 
 from __future__ import annotations
 
-import json
 import os
-import socket
-import subprocess
 import sys
 from typing import Any
 
@@ -26,7 +23,7 @@ pytest.importorskip("pymavlink")
 from lodwlib.library import Library  # noqa: E402
 from lodwlib.sim import run_trial  # noqa: E402
 from lodwlib.sim.simconfig import SimConfig  # noqa: E402
-from lodwlib.sim.sitl import SitlSettings, fly_arguments  # noqa: E402
+from lodwlib.sim.sitl import SitlSettings, fly_against_sitl  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: Wall-clock bounds (s) on the vehicle and on the bridge after the vehicle ended.
@@ -35,37 +32,15 @@ SITL_TIMEOUT, FLY_TIMEOUT = 240.0, 30.0
 REASONS = ("success", "missed the surface", "hit the ground", "timeout", "setpoint stream lost", "no setpoints")
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def fly_pair(tmp_path: Any, seed: int, index: int, plant: str, drop: float = 0.0,
              delay: float = 0.0) -> tuple[dict, int, int, str]:
-    """Run one trial through ``lodw sitl`` + ``lodw fly``: (the vehicle's JSON, its exit code, the bridge's, its
-    stderr)."""
-    port = free_port()
+    """Run one trial through ``lodw sitl`` + ``lodw fly`` (this checkout's CLI): (the vehicle's JSON, its exit
+    code, the bridge's, its stderr)."""
     env = {**os.environ, "PYTHONPATH": ROOT}
-    link = SitlSettings(drop=drop, delay=delay)
-    args = fly_arguments(SimConfig(), seed, index, str(tmp_path / f"fly-{seed}-{index}.toml"), plant=plant,
-                         settings=link)
-    sitl_options = ["--drop", repr(drop), "--delay", repr(delay)]
-    fly = subprocess.Popen([sys.executable, "-m", "cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
-    try:
-        sitl = subprocess.run([sys.executable, "-m", "cli", "sitl", "--listen", f"udpout:127.0.0.1:{port}",
-                               "--plant", plant, "--seed", str(seed), "--index", str(index), *sitl_options],
-                              capture_output=True, text=True, cwd=ROOT, env=env, timeout=SITL_TIMEOUT)
-        _, fly_err = fly.communicate(timeout=FLY_TIMEOUT)
-    finally:
-        if fly.poll() is None:
-            fly.kill()
-            fly.communicate()
-    assert sitl.returncode == 0, sitl.stderr
-    lines = sitl.stdout.strip().splitlines()
-    assert len(lines) == 1, sitl.stdout
-    return json.loads(lines[0]), sitl.returncode, fly.returncode, fly_err
+    pair = fly_against_sitl(SimConfig(), seed, index, str(tmp_path), plant=plant,
+                            settings=SitlSettings(drop=drop, delay=delay), sitl_timeout=SITL_TIMEOUT,
+                            fly_timeout=FLY_TIMEOUT, env=env, command=(sys.executable, "-m", "cli"))
+    return pair.vehicle, pair.vehicle_exit, pair.fly_exit, pair.fly_stderr
 
 
 def check_bridge_ended(code: int, err: str) -> None:

@@ -95,9 +95,13 @@ result (:class:`SitlResult`), not an error.
 from __future__ import annotations
 
 import collections
+import json
 import math
 import os
 import select
+import socket
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -126,8 +130,9 @@ from .trial import judge_step, make_plant, start_pose
 from .world import CarWorld
 
 __all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_GRACE", "SETTLE_MAX", "SETTLE_QUIET", "SITL_PLANTS",
-           "STOPPED_AFTER", "STOPPED_POLL", "SitlResult", "SitlSettings", "SitlVehicle", "fly_arguments",
-           "make_sitl_plant", "open_link", "plant_hover_thrust", "serve", "trial_hover_thrust", "trial_plant"]
+           "STOPPED_AFTER", "STOPPED_POLL", "PairResult", "SitlResult", "SitlSettings", "SitlVehicle",
+           "fly_against_sitl", "fly_arguments", "make_sitl_plant", "open_link", "plant_hover_thrust", "serve",
+           "trial_hover_thrust", "trial_plant"]
 
 #: The vehicle's clock at the trial's ``t = 0`` (s): its stamps are ``BOOT_TIME + t``.
 BOOT_TIME: float = 1.0
@@ -363,6 +368,73 @@ def fly_arguments(config: SimConfig, seed: int, index: int, config_path: str, *,
             "--state-latency", repr(ctrl.settings.state_latency),
             "--actuation-delay", repr(ctrl.settings.actuation_delay + round_trip),
             *(["--library", lib.path] if lib.path is not None else []), "--config", config_path]
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """One trial flown by ``lodw fly`` against ``lodw sitl`` (:func:`fly_against_sitl`).
+
+    Attributes
+    ----------
+    vehicle : dict
+        The vehicle's JSON result (``success``, ``reason``, ``impact``, ...).
+    vehicle_exit, fly_exit : int
+        The two processes' exit codes.
+    fly_stderr : str
+        What the bridge printed on stderr.
+    """
+
+    vehicle: dict
+    vehicle_exit: int
+    fly_exit: int
+    fly_stderr: str
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def fly_against_sitl(config: SimConfig, seed: int, index: int, folder: str, *, plant: str = "px4",
+                     method: str = "ow+tr", settings: SitlSettings | None = None, sitl_timeout: float = 600.0,
+                     fly_timeout: float = 60.0, env: dict[str, str] | None = None,
+                     command: tuple[str, ...] = (sys.executable, "-m", "lodw_cli")) -> PairResult:
+    """Trial ``(seed, index)`` through ``lodw sitl`` and ``lodw fly`` as two processes on the loopback (lockstep).
+
+    The vehicle sends with ``udpout:127.0.0.1:PORT`` (a free port) to the bridge listening with
+    ``udpin:127.0.0.1:PORT``; the bridge is given :func:`fly_arguments` (its ``--config`` written in
+    ``folder``), the vehicle ``settings``' ``--drop`` and ``--delay``.  Both processes are bounded in time
+    (``sitl_timeout``, then ``fly_timeout`` for the bridge; a bridge still running is killed).
+
+    Raises
+    ------
+    subprocess.TimeoutExpired
+        The vehicle did not end within ``sitl_timeout``.
+    InvalidInputError
+        The vehicle did not print one JSON line.
+    """
+    link = settings if settings is not None else SitlSettings()
+    port = _free_udp_port()
+    args = fly_arguments(config, seed, index, os.path.join(folder, f"fly-{seed}-{index}.toml"), plant=plant,
+                         method=method, settings=link)  # (the bridge is told the lockstep round trip of --delay)
+    fly = subprocess.Popen([*command, "fly", "--connect", f"udpin:127.0.0.1:{port}", *args],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        sitl = subprocess.run([*command, "sitl", "--listen", f"udpout:127.0.0.1:{port}", "--plant", plant,
+                               "--seed", str(seed), "--index", str(index), "--drop", repr(link.drop),
+                               "--delay", repr(link.delay)], capture_output=True, text=True, env=env,
+                              timeout=sitl_timeout)
+        _, err = fly.communicate(timeout=fly_timeout)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+            fly.communicate()
+    lines = sitl.stdout.strip().splitlines()
+    if sitl.returncode != 0 or len(lines) != 1:
+        raise InvalidInputError(f"lodw sitl ended with exit {sitl.returncode} and {len(lines)} output lines: "
+                                f"{sitl.stderr.strip()[-500:]}")
+    return PairResult(json.loads(lines[0]), sitl.returncode, int(fly.returncode), err)
 
 
 def _mavlink() -> tuple[Any, Any]:
