@@ -24,7 +24,9 @@ __all__ = [
     "body_rate_feedforward",
     "integrate_attitude",
     "matrix_to_quaternion",
+    "quaternion_product",
     "quaternion_to_matrix",
+    "rotation_quaternion",
     "tilt_in_plane",
     "yaw_of",
 ]
@@ -137,8 +139,8 @@ def body_rate_feedforward(R: np.ndarray, thrust_accel: np.ndarray, jerk: np.ndar
     return R.T @ np.cross(b3, db3)
 
 
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of ``[x, y, z, w]`` quaternions."""
+def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a b`` of quaternions ``[x, y, z, w]``."""
     ax, ay, az, aw = (float(c) for c in a)
     bx, by, bz, bw = (float(c) for c in b)
     return np.array([aw * bx + ax * bw + ay * bz - az * by,
@@ -147,18 +149,22 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      aw * bw - ax * bx - ay * by - az * bz])
 
 
+def rotation_quaternion(r: np.ndarray) -> np.ndarray:
+    """The unit quaternion ``[x, y, z, w]`` of the rotation vector ``r`` ``(3,)`` (rad): ``exp([r]x)``."""
+    angle = math.sqrt(float(r @ r))
+    if angle < 1e-12:  # sin(a/2)/a -> 1/2 (error below 1e-25)
+        return np.array([0.5 * r[0], 0.5 * r[1], 0.5 * r[2], 1.0])
+    k = math.sin(0.5 * angle) / angle
+    return np.array([k * r[0], k * r[1], k * r[2], math.cos(0.5 * angle)])
+
+
 def integrate_attitude(q: np.ndarray, body_rate: np.ndarray, h: float) -> np.ndarray:
     """The attitude ``[x, y, z, w]`` after turning at the constant body rate ``body_rate`` (rad/s, FLU) for ``h`` s.
 
     ``q exp(h w / 2)``: exact for a constant body rate; normalised.
     """
-    w = np.asarray(body_rate, dtype=np.float64) * float(h)
-    angle = math.sqrt(float(w @ w))
-    if angle < 1e-12:
-        return np.asarray(q, dtype=np.float64) / math.sqrt(float(np.dot(q, q)))
-    axis = w / angle
-    dq = np.concatenate([axis * math.sin(0.5 * angle), [math.cos(0.5 * angle)]])
-    out = _qmul(np.asarray(q, dtype=np.float64), dq)
+    out = quaternion_product(np.asarray(q, dtype=np.float64),
+                             rotation_quaternion(np.asarray(body_rate, dtype=np.float64) * float(h)))
     return out / math.sqrt(float(out @ out))
 
 
@@ -171,5 +177,5 @@ def attitude_error(q: np.ndarray, q_desired: np.ndarray) -> np.ndarray:
     """
     qc = np.asarray(q, dtype=np.float64)
     inv = np.array([-qc[0], -qc[1], -qc[2], qc[3]]) / float(qc @ qc)
-    e = _qmul(inv, np.asarray(q_desired, dtype=np.float64))
+    e = quaternion_product(inv, np.asarray(q_desired, dtype=np.float64))
     return 2.0 * e[:3] if e[3] >= 0.0 else -2.0 * e[:3]

@@ -9,12 +9,11 @@ import numpy as np
 import pytest
 
 from lodwlib import Detection, Library, SurfaceEstimator
-from lodwlib.attitude import matrix_to_quaternion, quaternion_to_matrix
+from lodwlib.attitude import matrix_to_quaternion, quaternion_to_matrix, rotation_quaternion
 from lodwlib.constants import GRAVITY
 from lodwlib.controller import Setpoint, Stage
 from lodwlib.sim import PerfectSensors, PlantState, Scenario, StateSensors, TrialLog, make_controller, run_trial
 from lodwlib.sim.plant import SagittalPlant
-from lodwlib.sim.sensors import rotation_quaternion
 from lodwlib.sim.world import CarWorld
 
 ALLOWED = ("success", "missed the surface", "hit the ground", "timeout")

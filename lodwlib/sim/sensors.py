@@ -41,10 +41,11 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from ..attitude import quaternion_product, rotation_quaternion
 from .plant import PlantState
 from .scenario import Scenario
 
-__all__ = ["Measurement", "PerfectSensors", "SensorModel", "StateSensors", "perfect_sensors", "rotation_quaternion"]
+__all__ = ["Measurement", "PerfectSensors", "SensorModel", "StateSensors", "perfect_sensors"]
 
 
 class Measurement(NamedTuple):
@@ -85,25 +86,6 @@ class PerfectSensors:
         if self._state is None:
             raise RuntimeError("PerfectSensors.measure before any observe")
         return perfect_sensors(self._state, t)
-
-
-def rotation_quaternion(r: np.ndarray) -> np.ndarray:
-    """The unit quaternion ``[x, y, z, w]`` of the rotation vector ``r`` ``(3,)`` (rad): ``exp([r]x)``."""
-    angle = math.sqrt(float(r @ r))
-    if angle < 1e-12:  # sin(a/2)/a -> 1/2 (error below 1e-25)
-        return np.array([0.5 * r[0], 0.5 * r[1], 0.5 * r[2], 1.0])
-    k = math.sin(0.5 * angle) / angle
-    return np.array([k * r[0], k * r[1], k * r[2], math.cos(0.5 * angle)])
-
-
-def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a b`` of quaternions ``[x, y, z, w]``."""
-    ax, ay, az, aw = (float(c) for c in a)
-    bx, by, bz, bw = (float(c) for c in b)
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
 
 
 class StateSensors:
@@ -163,6 +145,6 @@ class StateSensors:
         if self.acceleration_std > 0.0:
             a = a + self.acceleration_std * e[6:9]
         if self.attitude_std > 0.0:
-            q = _quaternion_product(q, rotation_quaternion(self.attitude_std * e[9:12]))
+            q = quaternion_product(q, rotation_quaternion(self.attitude_std * e[9:12]))
             q = q / math.sqrt(float(q @ q))
         return Measurement(p, v, q, st.body_rate, a)
