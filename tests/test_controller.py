@@ -444,8 +444,10 @@ def test_rate_output_is_the_feed_forward_plus_attitude_feedback(library):
     measured body rate to the setpoint's attitude; thrust and attitude are the attitude output's, every stage."""
     L, D, K = 0.02, 1.0 / 30.0, 9.0
     common = dict(state_latency=L, actuation_delay=D, attitude_gain=K)
-    att = PerchingController(1.0, library=library, settings=ControllerSettings(**common))
-    rate = PerchingController(1.0, library=library, settings=ControllerSettings(output="rate", **common))
+    exact = PlannerSettings(time_budget=None)  # deterministic FindTime: both controllers plan alike under load
+    att = PerchingController(1.0, library=library, settings=ControllerSettings(**common), planner_settings=exact)
+    rate = PerchingController(1.0, library=library, settings=ControllerSettings(output="rate", **common),
+                              planner_settings=exact)
     rng = np.random.default_rng(4)
     quad = PointMass([0.0, -3.0, 2.2], [0.0, 3.0, 0.0])
     stages = set()
