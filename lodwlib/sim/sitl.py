@@ -122,11 +122,11 @@ from ..mavlink.frames import (
     quaternion_enu_to_ned,
     quaternion_ned_to_enu,
 )
-from .plant import Plant, SagittalPlant
+from .plant import Plant
 from .scenario import Scenario
-from .sensors import Measurement, StateSensors
+from .sensors import Measurement
 from .simconfig import SimConfig
-from .trial import judge_step, make_plant, start_pose
+from .trial import judge_step, make_plant, start_pose, trial_parts
 from .world import CarWorld
 
 __all__ = ["BOOT_TIME", "LINK_STREAM", "OFFBOARD_AFTER", "RESEND_GRACE", "SETTLE_MAX", "SETTLE_QUIET", "SITL_PLANTS",
@@ -316,11 +316,7 @@ def trial_plant(config: SimConfig, seed: int, index: int, plant: str = "px4") ->
     :func:`~lodwlib.sim.trial.run_trial` builds it: the car and the sensors first, then the plant)."""
     if plant not in SITL_PLANTS:
         raise InvalidInputError(f"plant must be one of {list(SITL_PLANTS)}, got {plant!r}")
-    sc = config.scenario
-    rng = np.random.default_rng([seed, index])
-    CarWorld(sc, rng)
-    StateSensors(sc, rng)
-    return config.px4_factory()(sc, rng) if plant == "px4" else make_plant(plant, rng, sc.heading, sc)
+    return trial_parts(config.scenario, seed, index, config.px4_factory() if plant == "px4" else plant)[2]
 
 
 def trial_hover_thrust(config: SimConfig, seed: int, index: int) -> float:
@@ -661,14 +657,10 @@ class SitlVehicle:
         """Serve the trial on an open pymavlink connection ``conn`` until it ends (see the module docstring)."""
         _, mavlink = _mavlink()
         sc, st, wall = self.scenario, self.settings, self.clock
-        rng = np.random.default_rng([self.seed, self.index])
-        car = CarWorld(sc, rng)
-        sensor = StateSensors(sc, rng)
-        quad = self.plant(sc, rng) if callable(self.plant) else make_sitl_plant(self.plant, sc, rng, self.config)
+        name = self.plant
+        builder = name if callable(name) else (lambda s, r: make_sitl_plant(name, s, r, self.config))
+        car, sensor, quad = trial_parts(sc, self.seed, self.index, builder)
         plant_name = self.plant if isinstance(self.plant, str) else type(quad).__name__
-        if sc.yaw_rate != 0.0 and isinstance(quad, SagittalPlant):
-            raise InvalidInputError("yaw_rate: the sagittal plant cannot follow a curve; use a 3-D plant "
-                                    "(rotorpy, px4)")
         wind = quad.make_wind(sc.wind, car.wind_direction(), car.wind_seed)
         start_attitude = start_pose(sc, car, quad)
         weight = quad.mass * GRAVITY
@@ -684,7 +676,7 @@ class SitlVehicle:
         round_trip = 0 if st.realtime else sc.steps(2.0 * st.delay)  # lockstep: on the trial's clock
         acting_delay = 0 if st.realtime else compute_delay + round_trip
         state_every = max(1, int(round(1.0 / (st.state_rate * dt))))
-        latency = sensor.delay_steps
+        latency = sc.steps(sc.state_latency)  # the state sensors' delay (StateSensors.delay_steps)
 
         n, t = 0, 0.0
         next_capture = captured = 0

@@ -62,7 +62,7 @@ from .sensors import Measurement, SensorModel, StateSensors, perfect_sensors
 from .world import CarWorld, TruthEstimator
 
 __all__ = ["ControllerFactory", "Measurement", "SensorFactory", "TrialLog", "TrialResult", "Verdict", "judge_step",
-           "make_controller", "make_plant", "perfect_sensors", "run_trial", "start_pose"]
+           "make_controller", "make_plant", "perfect_sensors", "run_trial", "start_pose", "trial_parts"]
 
 
 @dataclass(frozen=True)
@@ -258,13 +258,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     """
     label = method if controller is not None else resolve_method(method)
     sc = scenario
-    rng = np.random.default_rng([seed, index])
-    car = (world or CarWorld)(sc, rng)
-    sensor = (sensors or StateSensors)(sc, rng)
-    quad = make_plant(plant, rng, sc.heading, sc) if isinstance(plant, str) else plant(sc, rng)
-    if sc.yaw_rate != 0.0 and isinstance(quad, SagittalPlant):
-        raise InvalidInputError("yaw_rate: the sagittal plant flies in the vertical plane of the start heading and "
-                                "cannot follow a curve; use a 3-D plant (rotorpy, px4)")
+    car, sensor, quad = trial_parts(sc, seed, index, plant, world=world, sensors=sensors)
     wind = quad.make_wind(sc.wind, car.wind_direction(), car.wind_seed)
     ctrl = (controller or _MethodController(label))(sc, library, quad, car)
     m = quad.mass
@@ -365,6 +359,23 @@ class _MethodController:
 
     def __call__(self, scenario: Scenario, library: Library, plant: Plant, world: CarWorld) -> PerchingController:
         return make_controller(self.method, scenario, library, plant, world)
+
+
+def trial_parts(scenario: Scenario, seed: int, index: int,
+                plant: str | Callable[[Scenario, np.random.Generator], Plant] = "sagittal", *,
+                world: Callable[[Scenario, np.random.Generator], CarWorld] | None = None,
+                sensors: SensorFactory | None = None) -> tuple[CarWorld, SensorModel, Plant]:
+    """The car, the sensor model and the plant of trial ``(seed, index)``, drawn from
+    ``numpy.random.default_rng([seed, index])`` in :func:`run_trial`'s order (its parameters of the same
+    names); a curve on the sagittal plant is an :class:`~lodwlib.errors.InvalidInputError`."""
+    rng = np.random.default_rng([seed, index])
+    car = (world or CarWorld)(scenario, rng)
+    sensor = (sensors or StateSensors)(scenario, rng)
+    quad = make_plant(plant, rng, scenario.heading, scenario) if isinstance(plant, str) else plant(scenario, rng)
+    if scenario.yaw_rate != 0.0 and isinstance(quad, SagittalPlant):
+        raise InvalidInputError("yaw_rate: the sagittal plant flies in the vertical plane of the start heading and "
+                                "cannot follow a curve; use a 3-D plant (rotorpy, px4)")
+    return car, sensor, quad
 
 
 def start_pose(scenario: Scenario, car: CarWorld, plant: Plant) -> np.ndarray:
