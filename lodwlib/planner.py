@@ -43,8 +43,8 @@ Each call of :meth:`Planner.step` (30 Hz onboard) does:
 planning with no waypoints (current state straight to the predicted terminal
 state).  Time is absolute everywhere.
 
-The segments are ruckig's (above) in the default trajectory family; with
-``PlannerSettings(family="polynomial")`` every segment is instead the
+The segments are ruckig's (above) with ``PlannerSettings(family="ruckig")``; in
+the default family (``"polynomial"``) every segment is instead the
 minimum-jerk quintic between its end states (:func:`lodwlib.polynomial.quintic`),
 feasible when the whole quintic keeps the velocity and acceleration box, the
 ground clearance, the thrust-to-weight and the body rate
@@ -165,7 +165,8 @@ class PlannerSettings(SettingsBase):
         The trajectory family of every segment (the first one and the waypoint links):
         ``"ruckig"``, jerk-limited profiles of exactly the requested duration (the oracle the
         library was built with; a segment is feasible when ruckig reaches it in that time);
-        ``"polynomial"``, the minimum-jerk quintic with both end states fixed
+        ``"polynomial"`` (the default: on the realistic px4 plant it flies far better, see
+        ``docs/simulation.md``), the minimum-jerk quintic with both end states fixed
         (:func:`lodwlib.polynomial.quintic`, the polynomial segments of the paper's references),
         feasible when the whole segment keeps the velocity and acceleration box, the ground
         clearance, the thrust-to-weight and the body rate (no jerk bound).
@@ -180,7 +181,7 @@ class PlannerSettings(SettingsBase):
     time_tol: float = 0.01
     max_delay: float = 0.5
     time_budget: float | None = 0.02
-    family: str = "ruckig"
+    family: str = "polynomial"
 
     _table: ClassVar[str] = "planner"
 

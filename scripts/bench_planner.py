@@ -15,11 +15,11 @@ status, p50/p99 of ``ThrustRegulator.command`` in the attitude stages of those e
 p50/p99 of ``solve_switching_times`` on random problems, beside one 3-DoF ruckig calculation timed in
 the same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
 
-The polynomial family: the same approaches (their own seed) with ``PlannerSettings(family=
-"polynomial")``, OW and TE (minimum-jerk quintic segments; ``ruckig calls`` counts quintic solves
+The first figures are of the ruckig family (``PlannerSettings(family="ruckig")``, the default until
+issue 12).  The polynomial family, the default: the same approaches (their own seed), OW and TE (minimum-jerk quintic segments; ``ruckig calls`` counts quintic solves
 there), with the same figures.
 
-The jitter case: the same OW approaches with the surface given by its normal, once exact and once
+The jitter case (ruckig family): the same OW approaches with the surface given by its normal, once exact and once
 tilted every step by 0.5 deg of Gaussian noise (the detector's), at a random heading; it prints the
 warm-step p50/p99 of both, their ratio (goal p99 ratio <= 1.5) and the library lookups (cache misses)
 per episode.
@@ -144,20 +144,21 @@ def main() -> None:
     lib = Library.open()
     rng = np.random.default_rng(7)
     # time_budget=None: the timing is of the full FindTime, not cut short by the wall-clock budget
-    settings = PlannerSettings(time_budget=None)
+    settings = PlannerSettings(time_budget=None, family="ruckig")
     ruck = ruckig_reference_us() * 1e-3  # ms
     print(f"# bench_planner ({a.steps} warm steps per method, {a.thrust} thrust solves)")
     print(f"one 3-DoF ruckig calculation (same run): median {ruck * 1e3:.1f} us")
     regulator = ThrustRegulator(1.0, -0.3 * GRAVITY, 0.3 * GRAVITY, scan=lib.spec.scan)
     reg_times: list = []
     for method in ("ow", "te"):
-        report(method.upper(), Planner(lib, method=method, settings=settings), rng, regulator, reg_times, a.steps, ruck)
+        report(f"{method.upper()}, ruckig family", Planner(lib, method=method, settings=settings), rng, regulator,
+               reg_times, a.steps, ruck)
     print(f"ThrustRegulator.command in the attitude stages above ({len(reg_times)} cycles): p50 "
           f"{pct(reg_times, 50):.2f} ms, p99 {pct(reg_times, 99):.2f} ms")
     poly = PlannerSettings(time_budget=None, family="polynomial")
     poly_rng = np.random.default_rng(8)
     for method in ("ow", "te"):
-        report(f"{method.upper()}, polynomial family", Planner(lib, method=method, settings=poly), poly_rng, None, [],
+        report(f"{method.upper()}, polynomial family (the default)", Planner(lib, method=method, settings=poly), poly_rng, None, [],
                a.steps, ruck)
     # the jitter case: the same approaches (one seed per episode), the surface given by its normal, exact
     # and noisy; the two planners alternate episode by episode so that the machine's load hits both alike
@@ -170,7 +171,7 @@ def main() -> None:
             jit[label] += episode(planners[label], np.random.default_rng(1000 + episodes), None, jitter=sigma)[0]
         episodes += 1
     for label, warm in jit.items():
-        print(f"OW, {label}, random heading: {len(warm)} warm steps in {episodes} episodes: p50 "
+        print(f"OW (ruckig family), {label}, random heading: {len(warm)} warm steps in {episodes} episodes: p50 "
               f"{pct(warm, 50):.2f} ms, p99 {pct(warm, 99):.2f} ms; library lookups {planners[label].cache_misses} "
               f"({planners[label].cache_misses / episodes:.1f} per episode)")
     a50 = pct(jit["0.5 deg jitter"], 50) / pct(jit["exact normal"], 50)

@@ -316,11 +316,13 @@ class FixedObserver:
         pass
 
 
-def paired_flight(library, method_a, method_b, d, mass=1.2):
+def paired_flight(library, method_a, method_b, d, mass=1.2, family="ruckig"):
     """Controller ``a`` flies a point mass (pushed by ``m d``); ``b`` gets exactly the same inputs every cycle.
 
-    Returns the pairs of setpoints and the attitude each was given."""
-    ps = PlannerSettings(time_budget=None)
+    Returns the pairs of setpoints and the attitude each was given.  The ruckig family by default: its
+    plans' roll turns monotonically to phi_s, so TR regulates over many cycles (a polynomial plan's
+    roll passes phi_s and comes back, where the paper's TR has no horizon)."""
+    ps = PlannerSettings(time_budget=None, family=family)
     ca = PerchingController(mass, library=library, method=method_a, planner_settings=ps, observer=FixedObserver(d))
     cb = PerchingController(mass, library=library, method=method_b, planner_settings=ps, observer=FixedObserver(d))
     p0, vel = np.array([0.0, 0.0, 1.2]), np.array([0.0, 3.0, 0.0])

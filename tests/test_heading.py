@@ -25,7 +25,7 @@ from lodwlib.planner import Planner, PlannerSettings, PlanStatus, SurfacePredict
 from lodwlib.trajectory import Trajectory
 
 #: Settings without the wall-clock budget, so that plans are deterministic.
-EXACT = PlannerSettings(time_budget=None)
+EXACT = PlannerSettings(time_budget=None, family="ruckig")  # the family these figures were set in
 #: A rotated problem gives the rotated plan to this (m, and the same units for v, a).
 YAW_TOL = 1e-6
 #: Normal noise of the detector (rad), as in the design.

@@ -1,4 +1,8 @@
-"""Algorithm 2: FindTime, GetForwardNearestLODW, PiecewisePlan, the complementary planner, TE, robustness."""
+"""Algorithm 2: FindTime, GetForwardNearestLODW, PiecewisePlan, the complementary planner, TE, robustness.
+
+In the ruckig family (jerk-limited segments, the oracle the library was built with); the default
+polynomial family is tested in ``test_planner_family.py``.
+"""
 
 from __future__ import annotations
 
@@ -25,8 +29,8 @@ PHI = math.radians(70.0)
 DT = 1.0 / 30.0
 #: States along a plan vs the waypoints / the current state.
 STATE_TOL = 1e-8
-#: Settings without the wall-clock budget, so that the tests are deterministic.
-EXACT = PlannerSettings(time_budget=None)
+#: Settings without the wall-clock budget, so that the tests are deterministic; the ruckig family.
+EXACT = PlannerSettings(time_budget=None, family="ruckig")
 
 
 @pytest.fixture(scope="module")
@@ -375,7 +379,8 @@ def test_constructor_errors(library: Library) -> None:
 def test_fuzz_never_raises(library: Library, full: bool) -> None:
     """>= 10^4 random steps (random states, surfaces, times; infeasible and invalid ones): no exception."""
     rng = np.random.default_rng(11)
-    planners = [Planner(library, method=m, settings=PlannerSettings(time_budget=0.005)) for m in ("ow", "te")]
+    planners = [Planner(library, method=m, settings=PlannerSettings(time_budget=0.005, family="ruckig"))
+                for m in ("ow", "te")]
     seen = set()
     n = 20000 if full else 10000
     for i in range(n):

@@ -82,7 +82,7 @@ def brute_feasible(planner: Planner, x: np.ndarray, surf: SurfacePrediction, T: 
 
 
 def test_family_setting() -> None:
-    assert PlannerSettings().family == "ruckig"
+    assert PlannerSettings().family == "polynomial"
     with pytest.raises(InvalidInputError, match="family"):
         PlannerSettings(family="minimum-snap")
     assert PlannerSettings.from_dict(POLY.to_dict()) == POLY
@@ -119,7 +119,7 @@ def test_polynomial_family_plans_a_perch_from_the_follow_state(library: Library,
         np.testing.assert_allclose(traj.sample(lo + tau)[0], want, atol=1e-8)
         assert max(violations(c, hi - lo, planner.limits).values()) <= 0.0
     # the ruckig family plans the same perch with a jerk trajectory
-    other = Planner(library, method=method, settings=PlannerSettings(time_budget=None)).step(0.0, x, surf)
+    other = Planner(library, method=method, settings=PlannerSettings(time_budget=None, family="ruckig")).step(0.0, x, surf)
     assert other.status == PlanStatus.PLANNED and isinstance(other.trajectory, Trajectory)
 
 

@@ -232,10 +232,12 @@ def test_thrust_stage_methods_change_only_the_attitude_stage(library: Library) -
 
 
 def test_trajectory_family_is_a_scenario_field(library: Library) -> None:
-    """``Scenario(trajectory_family="polynomial")`` flies TE and OW with quintic segments (a different flight)."""
-    poly = Scenario.idealised(trajectory_family="polynomial")
+    """``Scenario(trajectory_family="ruckig")`` flies TE and OW with ruckig's segments, not the default
+    quintics (a different flight)."""
+    jerk = Scenario.idealised(trajectory_family="ruckig")
+    assert Scenario().trajectory_family == "polynomial"
     for m in ("te+at", "ow+tr"):
-        a, b = run_trial(m, poly, 0, 2, library), run_trial(m, Scenario.idealised(), 0, 2, library)
+        a, b = run_trial(m, jerk, 0, 2, library), run_trial(m, Scenario.idealised(), 0, 2, library)
         assert a.solved_tf and a.solved_tf != b.solved_tf, m
         assert a.impact is not None, m
 

@@ -367,8 +367,8 @@ def test_the_trials_controller_over_mavlink_is_run_trial(index: int, library: Li
     Not bitwise: MAVLink carries float32 and millisecond state stamps, and a trial is sensitive to them (of seed
     0's trials 0-7 on the sagittal plant, 2 ends 0.03 m/s beyond the box's v_rn and 7 takes another path); these
     two perch with a margin, and their impact agrees within the tolerances below (measured: 0.004 m, 0.09 m/s,
-    0.04 m/s, 0.013 rad, 8 ms)."""
-    sc = Scenario()
+    0.04 m/s, 0.013 rad, 8 ms; in the ruckig family, where they were chosen)."""
+    sc = Scenario(trajectory_family="ruckig")
     ref = run_trial("ow+tr", sc, 0, index, library, plant="sagittal")
     vehicle = SitlVehicle(sc, 0, index, library=library, plant="sagittal")
     served = Served(vehicle)

@@ -141,9 +141,9 @@ class Scenario(SettingsBase):
         Low-pass time constant of the disturbance observer (external acceleration: drag, wind)
         that the tracking controller compensates, for every method.
     trajectory_family : {"ruckig", "polynomial"}
-        The planner's trajectory family for every method (``PlannerSettings.family``): ruckig's
-        jerk-limited segments, or the minimum-jerk quintics of the paper's references (the
-        paper-style ablation).  The attitude-stage thrust (TR with or without the disturbance
+        The planner's trajectory family for every method (``PlannerSettings.family``): the
+        minimum-jerk quintics of the paper's references (the default, as the planner's), or ruckig's
+        jerk-limited segments (an ablation; the default until issue 12).  The attitude-stage thrust (TR with or without the disturbance
         estimate, AT with or without it fed forward) is part of the method.
     attitude_lead : s or None
         The planned acceleration (tracking) and roll (attitude stage) are commanded this much
@@ -209,7 +209,7 @@ class Scenario(SettingsBase):
     hover_thrust_error: float = 0.10
     disturbance_time_constant: float = 0.1
     regulation_bound: float = 0.3
-    trajectory_family: str = "ruckig"
+    trajectory_family: str = "polynomial"
     offboard_mode: str = "attitude"
 
     _table: ClassVar[str] = "scenario"

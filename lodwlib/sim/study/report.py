@@ -368,8 +368,9 @@ def render_markdown(R: Mapping[str, Any]) -> str:
             + _variants(len({r["label"] for rows in R["ablations"].values() for r in rows}))
             + ", paired with the study's trials (nothing else changed): the methods `tr-paper` (TR without `d` "
             "in its model: the paper's model) and `at+d` (AT that cancels `d` along the body axis, "
-            "`f = f_p - m d.b3`), and the planners with the polynomial family "
-            "(`Scenario(trajectory_family=\"polynomial\")`: minimum-jerk quintic segments instead of ruckig's). "
+            "`f = f_p - m d.b3`), and the planners with the ruckig family "
+            "(`Scenario(trajectory_family=\"ruckig\")`: ruckig's jerk-limited segments instead of the default "
+            "minimum-jerk quintics). "
             "Wins and losses are trials where only the variant, or only the compared row, succeeded.")
         add("")
         bases = {"sagittal": R["sagittal"], "rotorpy": R.get("rotorpy", {}).get("0", {}).get("summaries", {})}

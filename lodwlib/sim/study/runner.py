@@ -111,8 +111,8 @@ ABLATIONS: tuple[tuple[str, dict[str, Any], str, str], ...] = (
     ("ow+tr-paper", {}, "ow+tr", "OW+TR-PAPER: TR with the paper's model (no disturbance term)"),
     ("te+tr-paper", {}, "te+tr", "TE+TR-PAPER: TR with the paper's model (no disturbance term)"),
     ("ow+at+d", {}, "ow+at", "OW+AT+D: AT with the estimate fed forward, f = f_p - m d.b3"),
-    ("te+at", {"trajectory_family": "polynomial"}, "te+at", "TE+AT, polynomial family (minimum-jerk quintics)"),
-    ("ow+tr", {"trajectory_family": "polynomial"}, "ow+tr", "OW+TR, polynomial family (minimum-jerk quintics)"),
+    ("te+at", {"trajectory_family": "ruckig"}, "te+at", "TE+AT, ruckig family (jerk-limited segments)"),
+    ("ow+tr", {"trajectory_family": "ruckig"}, "ow+tr", "OW+TR, ruckig family (jerk-limited segments)"),
 )
 #: Time window (s) of the ocpcomp figure, relative to the start of OW+TR's attitude stage.
 OCP_WINDOW = (-0.3, 0.6)
