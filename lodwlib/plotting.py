@@ -21,7 +21,8 @@ from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
 
-__all__ = ["TRIAL_CLOSEUP_HALF_WIDTH", "TRIAL_VIEW_MARGIN", "plot_library", "plot_plan", "plot_trial", "trial_view"]
+__all__ = ["TRIAL_CLOSEUP_HALF_WIDTH", "TRIAL_VIEW_MARGIN", "plot_library", "plot_plan", "plot_success_map", "plot_trial",
+           "trial_view"]
 
 #: Samples per chain segment when drawing the piecewise ruckig trajectory.
 _SAMPLES_PER_SEGMENT = 40
@@ -322,4 +323,47 @@ def plot_trial(log: Any, result: Any, inclination: float, out: str | os.PathLike
         if att.size:
             axis.axvspan(t[att[0]], t[-1], color="C2", alpha=0.15, label="attitude stage" if axis is axd else None)
         axis.legend(**_BESIDE)
+    _save(plt, fig, out)
+
+
+def plot_success_map(rates: np.ndarray, inclinations_deg: Sequence[float], speeds: Sequence[float],
+                     headings_deg: Sequence[float], out: str | os.PathLike[str], title: str = "",
+                     counts: np.ndarray | None = None) -> None:
+    """Success maps over inclination x car speed, one panel per heading.
+
+    Parameters
+    ----------
+    rates : (H, I, S)
+        Success rates in [0, 1] (heading, inclination, speed); NaN cells are left blank.
+    inclinations_deg, speeds, headings_deg : (I,), (S,), (H,)
+        The axes (deg, m/s, deg).
+    out : path
+    title : str
+    counts : (H, I, S, 2), optional
+        ``(successes, trials)`` per cell, written in the cells.
+    """
+    r = np.asarray(rates, dtype=np.float64)
+    if r.shape != (len(headings_deg), len(inclinations_deg), len(speeds)):
+        raise LodwError(f"rates must have shape (headings, inclinations, speeds) = "
+                        f"{(len(headings_deg), len(inclinations_deg), len(speeds))}, got {r.shape}")
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(headings_deg), figsize=(1.5 + 3.2 * len(headings_deg), 3.6),
+                             layout="constrained", squeeze=False)
+    image = None
+    for h, ax in enumerate(axes[0]):
+        image = ax.imshow(r[h], origin="lower", vmin=0.0, vmax=1.0, cmap="RdYlGn", aspect="auto")
+        ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
+        ax.set_yticks(range(len(inclinations_deg)), [f"{i:g}" for i in inclinations_deg])
+        ax.set_xlabel("car speed (m/s)")
+        if h == 0:
+            ax.set_ylabel("inclination (deg)")
+        ax.set_title(f"heading {headings_deg[h]:g} deg", fontsize=10)
+        if counts is not None:
+            for i in range(r.shape[1]):
+                for s in range(r.shape[2]):
+                    k, n = counts[h, i, s]
+                    ax.text(s, i, f"{int(k)}/{int(n)}", ha="center", va="center", fontsize=7)
+    fig.colorbar(image, ax=axes[0].tolist(), label="success rate")
+    if title:
+        fig.suptitle(title, fontsize=10)
     _save(plt, fig, out)

@@ -55,3 +55,16 @@ def test_plot_trial_writes_a_png(tmp_path) -> None:
     res = SimpleNamespace(method="ow+tr", seed=0, reason="success")
     plot_trial(_log(), res, math.radians(70.0), out, plant="sagittal")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_success_map_writes_a_png_and_checks_the_shape(tmp_path) -> None:
+    from lodwlib.errors import LodwError
+    from lodwlib.plotting import plot_success_map
+
+    rates = np.array([[[0.0, 0.5], [1.0, np.nan], [0.25, 0.75]]] * 2)  # 2 headings, 3 inclinations, 2 speeds
+    counts = np.stack([np.nan_to_num(rates) * 4, np.full(rates.shape, 4.0)], axis=-1)
+    out = tmp_path / "map.png"
+    plot_success_map(rates, [40, 70, 85], [1, 5], [90, 0], out, title="t", counts=counts)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(LodwError, match="shape"):
+        plot_success_map(rates[:, :2], [40, 70, 85], [1, 5], [90, 0], tmp_path / "bad.png")

@@ -1,0 +1,96 @@
+"""Success maps beyond the paper's conditions: inclination x car speed x heading (issue 12's envelope).
+
+Every cell is ``Scenario()`` (the realistic world: the px4 plant's defaults, the sensors, the
+car's speed error and bumps) with the cell's ``inclination_deg``, ``speed`` and ``heading_deg``
+and nothing else changed, flown by one method on ``--trials`` paired trials (the same seeds in
+every cell).  Prints one markdown table per heading (successes, Wilson 95 % interval) and,
+with ``--plot``, draws the maps (:func:`lodwlib.plotting.plot_success_map`).  The cells run one
+after another, each on ``--jobs`` workers (loky) or on a dask cluster (``--backend dask
+--scheduler ADDRESS``; without a scheduler, a LocalCluster of ``--jobs`` workers)::
+
+    python scripts/envelope.py --trials 20 --seed 1000000 --inclinations 40,55,70,85 --speeds 1,3,5
+        --headings 90 [--method ow+tr] [--plot envelope.png] [--json FILE]
+
+Tune on seeds below 1000, report on fresh ones (``--seed 1000000``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from lodwlib.sim import Scenario, run_trials, summarize
+from lodwlib.sim.simconfig import SimConfig, load_sim_config
+
+
+def floats(text: str) -> list[float]:
+    return [float(v) for v in text.split(",") if v.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1_000_000)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--method", default="ow+tr")
+    ap.add_argument("--plant", default="px4", choices=("sagittal", "rotorpy", "px4"))
+    ap.add_argument("--inclinations", type=floats, default=floats("40,55,70,85"), help="deg, comma-separated")
+    ap.add_argument("--speeds", type=floats, default=floats("1,3,5"), help="m/s, comma-separated")
+    ap.add_argument("--headings", type=floats, default=floats("90"), help="deg, comma-separated")
+    ap.add_argument("--backend", default="loky", choices=("loky", "dask"))
+    ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--config", default=None, help="a lodw sim --config TOML file (the base scenario and plant)")
+    ap.add_argument("--plot", default=None, help="write the maps to this image")
+    ap.add_argument("--json", dest="json_out", default=None)
+    args = ap.parse_args(argv)
+    cfg = load_sim_config(args.config) if args.config else SimConfig(Scenario())
+    plant = cfg.px4_factory() if args.plant == "px4" else args.plant
+    shape = (len(args.headings), len(args.inclinations), len(args.speeds))
+    counts = np.zeros(shape + (2,), dtype=int)
+    cells = []
+    t0 = time.perf_counter()
+    for h, heading in enumerate(args.headings):
+        for i, incl in enumerate(args.inclinations):
+            for s, speed in enumerate(args.speeds):
+                sc = cfg.scenario.replace(inclination_deg=incl, speed=speed, heading_deg=heading)
+                res = run_trials(args.method, sc, trials=args.trials, seed=args.seed, jobs=args.jobs, plant=plant,
+                                 backend=args.backend, scheduler=args.scheduler)
+                summary = summarize(res)
+                counts[h, i, s] = summary["successes"], summary["trials"]
+                cells.append({"heading_deg": heading, "inclination_deg": incl, "speed": speed, **summary})
+    wall = time.perf_counter() - t0
+    kind = "development" if args.seed < 1000 else "fresh (reported)"
+    print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, seed {args.seed} "
+          f"({kind}); wall {wall:.0f} s on {args.jobs} jobs ({args.backend})\n")
+    for h, heading in enumerate(args.headings):
+        print(f"### heading {heading:g} deg (successes, Wilson 95 %)\n")
+        print("| inclination \\ speed | " + " | ".join(f"{v:g} m/s" for v in args.speeds) + " |")
+        print("|---" * (len(args.speeds) + 1) + "|")
+        for i, incl in enumerate(args.inclinations):
+            row = []
+            for s in range(len(args.speeds)):
+                cell = cells[(h * len(args.inclinations) + i) * len(args.speeds) + s]
+                lo, hi = cell["ci95"]
+                row.append(f"{cell['successes']}/{cell['trials']} ({100 * lo:.0f}-{100 * hi:.0f} %)")
+            print(f"| {incl:g} deg | " + " | ".join(row) + " |")
+        print()
+    if args.plot:
+        from lodwlib.plotting import plot_success_map
+
+        rates = counts[..., 0] / np.maximum(counts[..., 1], 1)
+        plot_success_map(rates, args.inclinations, args.speeds, args.headings, args.plot, counts=counts,
+                         title=f"{args.method.upper()}, {args.plant} plant, {args.trials} trials per cell, "
+                               f"seed {args.seed} ({kind})")
+    if args.json_out:
+        with open(args.json_out, "w", encoding="utf-8") as fh:
+            json.dump({"method": args.method, "plant": args.plant, "trials": args.trials, "seed": args.seed,
+                       "wall_s": wall, "cells": cells}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
