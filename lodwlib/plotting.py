@@ -21,8 +21,8 @@ from .errors import LodwError
 from .library import Library
 from .libspec import CellStatus
 
-__all__ = ["TRIAL_CLOSEUP_HALF_WIDTH", "TRIAL_VIEW_MARGIN", "plot_library", "plot_plan", "plot_success_map", "plot_trial",
-           "trial_view"]
+__all__ = ["TRIAL_CLOSEUP_HALF_WIDTH", "TRIAL_VIEW_MARGIN", "plot_library", "plot_plan", "plot_success_map",
+           "plot_trial", "trial_view"]
 
 #: Samples per chain segment when drawing the piecewise ruckig trajectory.
 _SAMPLES_PER_SEGMENT = 40

@@ -16,8 +16,9 @@ p50/p99 of ``solve_switching_times`` on random problems, beside one 3-DoF ruckig
 the same run.  Goals: step p50 <= 2 ms, p99 <= 5 ms; thrust solve p99 <= 1 ms.
 
 The first figures are of the ruckig family (``PlannerSettings(family="ruckig")``, the default until
-issue 12).  The polynomial family, the default: the same approaches (their own seed), OW and TE (minimum-jerk quintic segments; ``ruckig calls`` counts quintic solves
-there), with the same figures.
+issue 12).  The polynomial family, the default: the same approaches (their own seed), OW and TE
+(minimum-jerk quintic segments; ``ruckig calls`` counts quintic solves there), with the same
+figures.
 
 The jitter case (ruckig family): the same OW approaches with the surface given by its normal, once exact and once
 tilted every step by 0.5 deg of Gaussian noise (the detector's), at a random heading; it prints the
@@ -158,7 +159,8 @@ def main() -> None:
     poly = PlannerSettings(time_budget=None, family="polynomial")
     poly_rng = np.random.default_rng(8)
     for method in ("ow", "te"):
-        report(f"{method.upper()}, polynomial family (the default)", Planner(lib, method=method, settings=poly), poly_rng, None, [],
+        report(f"{method.upper()}, polynomial family (the default)", Planner(lib, method=method, settings=poly),
+               poly_rng, None, [],
                a.steps, ruck)
     # the jitter case: the same approaches (one seed per episode), the surface given by its normal, exact
     # and noisy; the two planners alternate episode by episode so that the machine's load hits both alike

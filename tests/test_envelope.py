@@ -24,7 +24,8 @@ def test_envelope_cells_are_the_scenarios_trials(tmp_path) -> None:
                         "--headings", "90", "--json", str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     cells = json.loads(out.read_text())["cells"]
-    assert [(c["inclination_deg"], c["speed"], c["heading_deg"]) for c in cells] == [(55.0, 2.0, 90.0), (70.0, 2.0, 90.0)]
+    cell_axes = [(c["inclination_deg"], c["speed"], c["heading_deg"]) for c in cells]
+    assert cell_axes == [(55.0, 2.0, 90.0), (70.0, 2.0, 90.0)]
     for c in cells:
         sc = Scenario(inclination_deg=c["inclination_deg"], speed=c["speed"], heading_deg=c["heading_deg"])
         direct = run_trials("ow+tr", sc, trials=2, seed=0, plant="sagittal")

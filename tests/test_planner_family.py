@@ -119,7 +119,8 @@ def test_polynomial_family_plans_a_perch_from_the_follow_state(library: Library,
         np.testing.assert_allclose(traj.sample(lo + tau)[0], want, atol=1e-8)
         assert max(violations(c, hi - lo, planner.limits).values()) <= 0.0
     # the ruckig family plans the same perch with a jerk trajectory
-    other = Planner(library, method=method, settings=PlannerSettings(time_budget=None, family="ruckig")).step(0.0, x, surf)
+    jerk = PlannerSettings(time_budget=None, family="ruckig")
+    other = Planner(library, method=method, settings=jerk).step(0.0, x, surf)
     assert other.status == PlanStatus.PLANNED and isinstance(other.trajectory, Trajectory)
 
 

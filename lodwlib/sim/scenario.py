@@ -143,8 +143,9 @@ class Scenario(SettingsBase):
     trajectory_family : {"ruckig", "polynomial"}
         The planner's trajectory family for every method (``PlannerSettings.family``): the
         minimum-jerk quintics of the paper's references (the default, as the planner's), or ruckig's
-        jerk-limited segments (an ablation; the default until issue 12).  The attitude-stage thrust (TR with or without the disturbance
-        estimate, AT with or without it fed forward) is part of the method.
+        jerk-limited segments (an ablation; the default until issue 12).  The attitude-stage thrust
+        (TR with or without the disturbance estimate, AT with or without it fed forward) is part of
+        the method.
     attitude_lead : s or None
         The planned acceleration (tracking) and roll (attitude stage) are commanded this much
         ahead, plus half a control period (the command is held over the period).  ``None``
