@@ -93,6 +93,11 @@ CONTROLLER_METHODS = ("ow+tr", "ow+at", "te+at", "te+tr", "ow+tr-paper", "ow+at+
 CONTROLLER_ALIASES = {"ow": "ow+at", "te": "te+at"}
 #: What the flight stack flies (:attr:`ControllerSettings.output`).
 OUTPUTS = ("attitude", "rate")
+#: What the attitude stage flies after the plan's end without a contact (:attr:`ControllerSettings.past_contact`).
+PAST_CONTACT = ("hold", "coast")
+#: ``past_contact="coast"``: the body axis's component along the surface normal is floored at this (-) when
+#: the thrust is divided by it (a vehicle turned far from the surface gets at most 1/this times the thrust).
+COAST_MIN_ALIGNMENT: float = 0.5
 #: A quaternion whose norm is further than this from 1 is an invalid attitude.
 QUATERNION_NORM_TOL: float = 0.1
 #: A setpoint counts as acting at a measurement up to this much after it (s): clock rounding.
@@ -176,6 +181,13 @@ class ControllerSettings(SettingsBase):
         loop the flight stack no longer runs, closed here at the control rate.
     attitude_gain : 1/s
         The rate mode's attitude gain (default PX4's ``MC_ROLL_P``).
+    past_contact : {"hold", "coast"}
+        The attitude stage after the plan's end (its predicted contact) while no contact is sensed:
+        ``"coast"`` (default), the end attitude with the thrust whose normal component cancels
+        gravity's and the disturbance estimate's, so the speed towards the surface is kept until
+        contact (or ``contact_grace``); ``"hold"`` (before issue 12), the plan's end thrust and
+        attitude, which along the surface normal brake the approach, so a surface later than
+        predicted is never reached.
     """
 
     follow_behind: float = 3.0
@@ -198,6 +210,7 @@ class ControllerSettings(SettingsBase):
     actuation_delay: float = 0.0
     output: str = "attitude"
     attitude_gain: float = 6.5
+    past_contact: str = "coast"
 
     _table: ClassVar[str] = "controller"
 
@@ -215,6 +228,8 @@ class ControllerSettings(SettingsBase):
             s(self, name, as_finite_float(getattr(self, name), name, 0.0, hi))
         if self.yaw_mode not in ("hold", "face"):
             raise InvalidInputError(f"yaw_mode must be 'hold' or 'face', got {self.yaw_mode!r}")
+        if self.past_contact not in PAST_CONTACT:
+            raise InvalidInputError(f"past_contact must be one of {PAST_CONTACT}, got {self.past_contact!r}")
         if self.output not in OUTPUTS:
             raise InvalidInputError(f"output must be one of {OUTPUTS}, got {self.output!r}")
 
@@ -649,8 +664,17 @@ class PerchingController:
         # not regulate (no horizon, empty bounds, ...: its f_o = 0 would drop the estimate)
         if self.thrust_stage == "at+d" or (self.thrust_stage == "tr" and cmd.status != RegulatorStatus.REGULATED):
             thrust = max(0.0, thrust - self.mass * float(disturbance @ body_axis(q)))
+        if self.settings.past_contact == "coast" and t >= traj.end_time:
+            thrust = self._coast_thrust(t, q, surface, disturbance)
         return self._command(t, a, Stage.ATTITUDE, "attitude stage" if res is None else res.reason, res, jerk=j,
                              thrust=thrust, thrust_command=cmd, yaw=self._yaw_for(surface))
+
+    def _coast_thrust(self, t: float, q: np.ndarray, surface: SurfacePrediction, disturbance: np.ndarray) -> float:
+        """Past the planned contact: the thrust (N) whose component along the surface's normal cancels gravity's
+        and the estimate's, so the speed towards the surface is kept (``past_contact="coast"``)."""
+        n = surface.normal_at(t)
+        along = float(body_axis(q) @ n)
+        return self.mass * float((GRAVITY_UP - disturbance) @ n) / max(along, COAST_MIN_ALIGNMENT)
 
     def _regulate(self, t: float, p: np.ndarray, v: np.ndarray, q: np.ndarray, plan: PlanResult,
                   surface: SurfacePrediction, disturbance: np.ndarray) -> ThrustCommand:

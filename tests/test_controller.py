@@ -316,15 +316,17 @@ class FixedObserver:
         pass
 
 
-def paired_flight(library, method_a, method_b, d, mass=1.2, family="ruckig"):
+def paired_flight(library, method_a, method_b, d, mass=1.2, family="ruckig", settings_a=None, settings_b=None):
     """Controller ``a`` flies a point mass (pushed by ``m d``); ``b`` gets exactly the same inputs every cycle.
 
     Returns the pairs of setpoints and the attitude each was given.  The ruckig family by default: its
     plans' roll turns monotonically to phi_s, so TR regulates over many cycles (a polynomial plan's
     roll passes phi_s and comes back, where the paper's TR has no horizon)."""
     ps = PlannerSettings(time_budget=None, family=family)
-    ca = PerchingController(mass, library=library, method=method_a, planner_settings=ps, observer=FixedObserver(d))
-    cb = PerchingController(mass, library=library, method=method_b, planner_settings=ps, observer=FixedObserver(d))
+    ca = PerchingController(mass, library=library, method=method_a, planner_settings=ps, observer=FixedObserver(d),
+                            settings=settings_a)
+    cb = PerchingController(mass, library=library, method=method_b, planner_settings=ps, observer=FixedObserver(d),
+                            settings=settings_b)
     p0, vel = np.array([0.0, 0.0, 1.2]), np.array([0.0, 3.0, 0.0])
     quad = PointMass(p0 + [0.0, -3.0, 1.0], vel)
     out, t, dt = [], 0.0, 1.0 / 30.0
@@ -370,9 +372,11 @@ def test_tr_paper_is_tr_without_the_disturbance_term(library):
 
 
 def test_at_d_feeds_the_estimate_forward(library):
-    """at+d's thrust is AT's minus m d.b3 in the attitude stage (b3 the measured thrust axis), AT's elsewhere."""
+    """at+d's thrust is AT's minus m d.b3 in the attitude stage (b3 the measured thrust axis), AT's elsewhere
+    (the plan's end thrust held past the planned contact: ``past_contact="hold"``)."""
     mass, d = 1.2, np.array([0.0, -0.8, 0.4])
-    pairs = paired_flight(library, "ow+at", "ow+at+d", d, mass=mass)
+    hold = ControllerSettings(past_contact="hold")
+    pairs = paired_flight(library, "ow+at", "ow+at+d", d, mass=mass, settings_a=hold, settings_b=hold)
     seen = 0
     for sa, sb, q in pairs:
         if sa.stage == Stage.ATTITUDE:
@@ -475,3 +479,31 @@ def test_rate_output_is_the_feed_forward_plus_attitude_feedback(library):
     assert {Stage.FOLLOW, Stage.APPROACH, Stage.ATTITUDE} <= stages
     with pytest.raises(InvalidInputError, match="output"):
         ControllerSettings(output="thrust")
+
+
+@pytest.mark.parametrize("method", ["ow+tr", "ow+at"])
+def test_past_the_planned_contact_the_approach_coasts(library, method):
+    """``past_contact``: the same flight up to the plan's end; after it (no contact: the point mass never
+    touches) "coast" holds the end attitude and its thrust cancels gravity's and the estimate's normal
+    components (the speed towards the surface is kept), while "hold" flies the plan's end thrust."""
+    mass, d = 1.2, np.array([0.0, -0.3, 0.2])
+    pairs = paired_flight(library, method, method, d, mass=mass, family="polynomial",
+                          settings_a=ControllerSettings(past_contact="coast"),
+                          settings_b=ControllerSettings(past_contact="hold"))
+    n = canonical_normal()
+    after = 0
+    end = math.inf  # the frozen plan's end, from the cycle that entered the attitude stage
+    for sa, sb, q in pairs:
+        if sa.stage == Stage.ATTITUDE and sa.plan is not None:
+            end = sa.plan.trajectory.end_time
+        if sa.stage != Stage.ATTITUDE or sa.time < end:
+            assert same_setpoint(sa, sb)
+            continue
+        after += 1
+        assert np.array_equal(sa.attitude, sb.attitude)
+        along = float(body_axis(q) @ n)
+        assert sa.thrust * along == pytest.approx(mass * float((GRAVITY * np.array([0.0, 0.0, 1.0]) - d) @ n), rel=1e-9)
+        assert sa.thrust != sb.thrust
+    assert after > 0
+    with pytest.raises(InvalidInputError, match="past_contact"):
+        ControllerSettings(past_contact="brake")
