@@ -75,7 +75,8 @@ from .observer import GRAVITY_UP, DisturbanceObserver
 from .planner import Planner, PlannerSettings, PlanResult, PlanStatus, SurfacePrediction
 from .regulator import RegulatorStatus, ThrustCommand, ThrustRegulator
 
-__all__ = ["CONTROLLER_METHODS", "ControllerSettings", "OUTPUTS", "PLANNER_METHODS", "PerchingController", "Setpoint",
+__all__ = ["COAST_MIN_ALIGNMENT", "CONTROLLER_METHODS", "ControllerSettings", "OUTPUTS", "PAST_CONTACT",
+           "PLANNER_METHODS", "PerchingController", "Setpoint",
            "Stage", "THRUST_STAGES", "split_method"]
 
 log = logging.getLogger(__name__)

@@ -346,9 +346,10 @@ REFERENCE_ROTORPY = (
                                  "time": 2.528333333333146},
     0.5020833333335122, 1.9827962126125247, 63, 147.7125000000043,
     {"planned": 63, "complementary": 7, "attitude_stage": 1})
-#: main's Scenario() is today's Scenario.idealised() with main's (tuned) attitude lead and its planner's
-#: trajectory family (ruckig, the default until issue 12)
-OLD = {"attitude_lead": 0.07, "trajectory_family": "ruckig"}
+#: main's Scenario() is today's Scenario.idealised() with main's (tuned) attitude lead, its planner's
+#: trajectory family (ruckig) and its attitude stage past the planned contact ("hold"), the defaults until
+#: issue 12
+OLD = {"attitude_lead": 0.07, "trajectory_family": "ruckig", "past_contact": "hold"}
 SCENARIOS = {"A": Scenario.idealised(**OLD),
              "B": Scenario.idealised(heading_deg=30.0, wind=2.0, normal_noise_deg=1.0, **OLD),
              "C": Scenario.idealised(wind=2.0, **OLD)}

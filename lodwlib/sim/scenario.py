@@ -14,7 +14,7 @@ import numpy as np
 
 from .._validation import as_finite_float, as_positive_float
 from ..config import SettingsBase
-from ..controller import CONTROLLER_ALIASES, CONTROLLER_METHODS, OUTPUTS
+from ..controller import CONTROLLER_ALIASES, CONTROLLER_METHODS, OUTPUTS, PAST_CONTACT
 from ..errors import InvalidInputError
 from ..planner import FAMILIES
 
@@ -161,6 +161,10 @@ class Scenario(SettingsBase):
         The controller is told ``state_latency`` and ``compute_delay`` and predicts the state to
         the time its setpoint acts (:class:`~lodwlib.controller.ControllerSettings`); ``False``:
         it is not (an ablation).
+    past_contact : {"coast", "hold"}
+        The controller's attitude stage past the plan's end without a contact
+        (``ControllerSettings.past_contact``): ``"coast"`` keeps the speed towards the surface,
+        ``"hold"`` (the ablation, before issue 12) the plan's braking end thrust.
     regulation_bound : -
         ``f_o`` of thrust regulation in ``[-b, b] m g``.
     offboard_mode : {"attitude", "rate"}
@@ -210,6 +214,7 @@ class Scenario(SettingsBase):
     hover_thrust_error: float = 0.10
     disturbance_time_constant: float = 0.1
     regulation_bound: float = 0.3
+    past_contact: str = "coast"
     trajectory_family: str = "polynomial"
     offboard_mode: str = "attitude"
 
@@ -242,6 +247,8 @@ class Scenario(SettingsBase):
         if self.attitude_lead is not None:
             s(self, "attitude_lead", as_finite_float(self.attitude_lead, "attitude_lead", 0.0, 1.0))
         s(self, "regulation_bound", as_positive_float(self.regulation_bound, "regulation_bound", 1.0))
+        if self.past_contact not in PAST_CONTACT:
+            raise InvalidInputError(f"past_contact must be one of {list(PAST_CONTACT)}, got {self.past_contact!r}")
         s(self, "hover_thrust_error", as_finite_float(self.hover_thrust_error, "hover_thrust_error", 0.0, 0.99))
         if not isinstance(self.compensate_delays, bool):
             raise InvalidInputError(f"compensate_delays must be a bool, got {self.compensate_delays!r}")

@@ -169,7 +169,7 @@ def make_controller(method: str, scenario: Scenario, library: Library, plant: Pl
         actuation_delay=sc.steps(sc.compute_delay) * sc.dt if known else 0.0,
         disturbance_time_constant=sc.disturbance_time_constant,
         thrust_time_constant=float(getattr(plant, "thrust_time_constant", 0.0)),
-        regulation_bound=sc.regulation_bound)
+        regulation_bound=sc.regulation_bound, past_contact=sc.past_contact)
     if method == "oracle":
         estimator: Any = TruthEstimator(world)
         method = "ow+tr"
