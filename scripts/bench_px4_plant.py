@@ -16,7 +16,7 @@ Prints (every number of ``docs/px4-plant.md`` comes from here):
    ``MC_ROLL_P = MC_PITCH_P = 12`` (PX4's maximum), beside the sagittal and RotorPy plants, and the
    rate-mode response (``rate_response``);
 4. planned perches flown open loop (``fly_trajectory``): for the sagittal trials ``0..plans-1`` of
-   the default scenario (seed 0), the plan the controller had on entering the last 0.7 s, its last
+   the default scenario in the ruckig family (seed 0), the plan the controller had on entering the last 0.7 s, its last
    0.6 s flown in attitude mode (as is, led by the measured ramp lag, with the gain 12 with and
    without its lag), and in rate mode with PX4's attitude law plus the plan's rate feed-forward;
    roll error at the end, largest tilt error, saturation, collective, peak rate;
@@ -125,7 +125,9 @@ def perches(n: int, lag: float, lag_fast: float) -> None:
     rows: dict[str, list] = {v[0]: [] for v in variants}
     for i in range(n):
         log = TrialLog()
-        run_trial("ow+tr", Scenario(), 0, i, lib, plant="sagittal", log=log)
+        # ruckig's plans (the default family until issue 12), whose roll overshoot docs/px4-plant.md shows
+        run_trial("ow+tr", Scenario(trajectory_family="ruckig", past_contact="hold"), 0, i, lib, plant="sagittal",
+                  log=log)
         traj = next(tr for t, tr, _ in log.plans if tr.end_time - t <= 0.7)
         for name, params, mode, lead in variants:
             plant = Px4Plant(params=params, mode=mode, hover_thrust_bias=0.1)

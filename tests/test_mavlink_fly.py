@@ -345,7 +345,9 @@ def test_stale_detections_fail_safe(library: Library) -> None:
 
 
 def test_garbage_bytes_are_survived(library: Library) -> None:
-    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=3.0))
+    # a 1 s stale timeout: under a loaded machine (load 4 on 2 cores) the default 0.3 s failed once between
+    # two states, before the state stopped
+    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=3.0), stale_timeout=1.0)
     assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
     assert res.counts.get("bad_data", 0) > 0 and len(res.samples["stage"]) > 30
 
