@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     shape = (len(args.headings), len(args.inclinations), len(args.speeds))
     counts = np.zeros(shape + (2,), dtype=int)
-    cells = []
+    cells: dict[tuple[int, int, int], dict] = {}
     t0 = time.perf_counter()
     for h, heading in enumerate(args.headings):
         for i, incl in enumerate(args.inclinations):
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
                                  backend=args.backend, scheduler=args.scheduler)
                 summary = summarize(res)
                 counts[h, i, s] = summary["successes"], summary["trials"]
-                cells.append({"heading_deg": heading, "inclination_deg": incl, "speed": speed, **summary})
+                cells[h, i, s] = {"heading_deg": heading, "inclination_deg": incl, "speed": speed, **summary}
     wall = time.perf_counter() - t0
     kind = "development" if args.seed < 1000 else "fresh (reported)"
     print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, seed {args.seed} "
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         for i, incl in enumerate(args.inclinations):
             row = []
             for s in range(len(args.speeds)):
-                cell = cells[(h * len(args.inclinations) + i) * len(args.speeds) + s]
+                cell = cells[h, i, s]
                 lo, hi = cell["ci95"]
                 row.append(f"{cell['successes']}/{cell['trials']} ({100 * lo:.0f}-{100 * hi:.0f} %)")
             print(f"| {incl:g} deg | " + " | ".join(row) + " |")
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"method": args.method, "plant": args.plant, "trials": args.trials, "seed": args.seed,
-                       "wall_s": wall, "cells": cells}, fh, indent=1)
+                       "wall_s": wall, "cells": list(cells.values())}, fh, indent=1)
     return 0
 
 
