@@ -195,6 +195,25 @@ def test_mcnemar_against_brute_force() -> None:
     assert mcnemar([True] * 5, [True] * 5)["p_value"] == 1.0
 
 
+def test_one_sided_mcnemar_against_brute_force() -> None:
+    """``less``: the probability, under p = 1/2, of at most a's discordant wins; ``greater``: at least."""
+    rng = np.random.default_rng(9)
+    for _ in range(30):
+        a = rng.random(40) < rng.uniform(0.2, 0.9)
+        b = rng.random(40) < rng.uniform(0.2, 0.9)
+        n10, n01 = int(np.sum(a & ~b)), int(np.sum(b & ~a))
+        n = n10 + n01
+        probs = [math.comb(n, i) / 2 ** n for i in range(n + 1)]
+        less, greater = mcnemar(list(a), list(b), "less"), mcnemar(list(a), list(b), "greater")
+        assert (less["a_only"], less["b_only"]) == (n10, n01)
+        assert less["p_value"] == pytest.approx(sum(probs[: n10 + 1]), rel=1e-9)
+        assert greater["p_value"] == pytest.approx(sum(probs[n10:]), rel=1e-9)
+        assert mcnemar(list(b), list(a), "less")["p_value"] == pytest.approx(greater["p_value"], rel=1e-9)
+    assert mcnemar([True, False], [True, False], "less")["p_value"] == 1.0
+    with pytest.raises(InvalidInputError, match="alternative"):
+        mcnemar([True], [False], "worse")
+
+
 def test_methods_and_scenario_validation() -> None:
     assert resolve_method("ow") == "ow+at" and resolve_method("te") == "te+at"
     with pytest.raises(InvalidInputError):

@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 from scipy.stats import binom, norm
 
+from ..errors import InvalidInputError
 from .scenario import SUCCESS_BOX
 from .trial import TrialResult
 
-__all__ = ["holm", "mcnemar", "noninferiority", "summarize", "wilson_interval"]
+__all__ = ["ALTERNATIVES", "holm", "mcnemar", "noninferiority", "summarize", "wilson_interval"]
 
 #: Normal quantile of the 95 % interval.
 Z95 = 1.959963984540054
@@ -47,14 +48,30 @@ def _discordant(a: Sequence[bool], b: Sequence[bool]) -> tuple[int, int]:
     return n10, n01
 
 
-def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
+#: The alternatives of :func:`mcnemar`.
+ALTERNATIVES = ("two-sided", "less", "greater")
+
+
+def mcnemar(a: Sequence[bool], b: Sequence[bool], alternative: str = "two-sided") -> dict[str, Any]:
     """Exact McNemar test of paired outcomes (trial ``i`` of ``a`` and of ``b`` share their seed).
 
-    Returns ``{"a_only": n10, "b_only": n01, "p_value": two-sided exact binomial p}``.
+    ``alternative``: ``"two-sided"`` (the rates differ), ``"less"`` (``a``'s rate is lower than
+    ``b``'s: ``p = P(X <= n10)``, ``X ~ Bin(n10 + n01, 1/2)``) or ``"greater"`` (``p = P(X >= n10)``).
+
+    Returns ``{"a_only": n10, "b_only": n01, "p_value": exact binomial p}``.
     """
+    if alternative not in ALTERNATIVES:
+        raise InvalidInputError(f"alternative must be one of {list(ALTERNATIVES)}, got {alternative!r}")
     n10, n01 = _discordant(a, b)
     n = n10 + n01
-    p = 1.0 if n == 0 else min(1.0, 2.0 * float(binom.cdf(min(n10, n01), n, 0.5)))
+    if n == 0:
+        p = 1.0
+    elif alternative == "less":
+        p = float(binom.cdf(n10, n, 0.5))
+    elif alternative == "greater":
+        p = float(binom.sf(n10 - 1, n, 0.5))
+    else:
+        p = min(1.0, 2.0 * float(binom.cdf(min(n10, n01), n, 0.5)))
     return {"a_only": n10, "b_only": n01, "p_value": p}
 
 
