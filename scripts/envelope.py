@@ -3,10 +3,12 @@
 Every cell is ``Scenario()`` (the realistic world: the px4 plant's defaults, the sensors, the
 car's speed error and bumps) with the cell's ``inclination_deg``, ``speed`` and ``heading_deg``
 and nothing else changed, flown by one method on ``--trials`` paired trials (the same seeds in
-every cell).  Prints one markdown table per heading (successes, Wilson 95 % interval) and,
-with ``--plot``, draws the maps (:func:`lodwlib.plotting.plot_success_map`).  The cells run one
-after another, each on ``--jobs`` workers (loky) or on a dask cluster (``--backend dask
---scheduler ADDRESS``; without a scheduler, a LocalCluster of ``--jobs`` workers)::
+every cell; :func:`lodwlib.sim.study.px4.run_envelope`, which the reproduction study also runs).
+Prints one markdown table per heading (successes, Wilson 95 % interval) and, with ``--plot``, draws
+the maps (:func:`lodwlib.sim.study.figures.draw_envelope`, through
+:func:`lodwlib.plotting.plot_success_map`).  The cells run one after another, each on ``--jobs``
+workers (loky) or on a dask cluster (``--backend dask --scheduler ADDRESS``; without a scheduler,
+a LocalCluster of ``--jobs`` workers)::
 
     python scripts/envelope.py --trials 20 --seed 1000000 --inclinations 40,55,70,85 --speeds 1,3,5
         --headings 90 [--method ow+tr] [--plot envelope.png] [--json FILE]
@@ -19,12 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
-import numpy as np
-
-from lodwlib.sim import Scenario, run_trials, summarize
+from lodwlib.sim import Scenario
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
+from lodwlib.sim.study.figures import draw_envelope
+from lodwlib.sim.study.px4 import run_envelope, seed_kind
 
 
 def floats(text: str) -> list[float]:
@@ -49,21 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     cfg = load_sim_config(args.config) if args.config else SimConfig(Scenario())
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
-    shape = (len(args.headings), len(args.inclinations), len(args.speeds))
-    counts = np.zeros(shape + (2,), dtype=int)
-    cells: dict[tuple[int, int, int], dict] = {}
-    t0 = time.perf_counter()
-    for h, heading in enumerate(args.headings):
-        for i, incl in enumerate(args.inclinations):
-            for s, speed in enumerate(args.speeds):
-                sc = cfg.scenario.replace(inclination_deg=incl, speed=speed, heading_deg=heading)
-                res = run_trials(args.method, sc, trials=args.trials, seed=args.seed, jobs=args.jobs, plant=plant,
-                                 backend=args.backend, scheduler=args.scheduler)
-                summary = summarize(res)
-                counts[h, i, s] = summary["successes"], summary["trials"]
-                cells[h, i, s] = {"heading_deg": heading, "inclination_deg": incl, "speed": speed, **summary}
-    wall = time.perf_counter() - t0
-    kind = "development" if args.seed < 1000 else "fresh (reported)"
+    env = run_envelope(args.method, cfg.scenario, args.inclinations, args.speeds, args.headings, args.trials,
+                       args.seed, plant, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler)
+    cells = {tuple(c["index"]): c for c in env["cells"]}
+    wall = env["wall_s"]
+    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
     print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs ({args.backend})\n")
     for h, heading in enumerate(args.headings):
@@ -79,16 +70,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {incl:g} deg | " + " | ".join(row) + " |")
         print()
     if args.plot:
-        from lodwlib.plotting import plot_success_map
-
-        rates = counts[..., 0] / np.maximum(counts[..., 1], 1)
-        plot_success_map(rates, args.inclinations, args.speeds, args.headings, args.plot, counts=counts,
-                         title=f"{args.method.upper()}, {args.plant} plant, {args.trials} trials per cell, "
-                               f"seed {args.seed} ({kind})")
+        draw_envelope(env, args.plot, title=f"{args.method.upper()}, {args.plant} plant, {args.trials} trials per "
+                                            f"cell, seed {args.seed} ({kind})")
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"method": args.method, "plant": args.plant, "trials": args.trials, "seed": args.seed,
-                       "wall_s": wall, "cells": list(cells.values())}, fh, indent=1)
+                       "wall_s": wall, "cells": env["cells"]}, fh, indent=1)
     return 0
 
 

@@ -3,7 +3,8 @@
 Runs the methods at the paper's conditions in the realistic world (``Scenario()``: the car's slow
 speed error and bumps, the flight controller's noisy, late state, late detections and compute
 delay) on the px4 plant by default, and prints one markdown table (success with its Wilson 95 %
-interval and the failure reasons) and the family of paired tests, Holm-corrected:
+interval and the failure reasons) and the family of paired tests, Holm-corrected
+(:func:`lodwlib.sim.study.px4.run_comparison`; the reproduction study runs the same comparisons):
 
 * OW+TR not worse than OW+AT by 3 points (one-sided paired non-inferiority, ``stats.noninferiority``);
 * OW+TR against TE+AT, and the thrust-stage ablations TR vs tr-paper and at+d vs AT (exact McNemar).
@@ -22,19 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
 
-from lodwlib.sim import Scenario, outcomes, run_trials, summarize
+from lodwlib.sim import Scenario
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
-from lodwlib.sim.stats import holm, mcnemar, noninferiority
+from lodwlib.sim.study.px4 import PX4_METHODS, run_comparison, seed_kind
 
-METHODS = ("ow+tr", "ow+at", "te+at", "ow+tr-paper", "ow+at+d")
-#: (a, b, kind): the family of tests, in the order printed.
-TESTS = (("ow+tr", "ow+at", "non-inferiority, margin 3 points"), ("ow+tr", "te+at", "McNemar"),
-         ("ow+tr", "ow+tr-paper", "McNemar"), ("ow+at+d", "ow+at", "McNemar"))
-MARGIN = 0.03
+METHODS = PX4_METHODS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,36 +53,24 @@ def main(argv: list[str] | None = None) -> int:
     sc = cfg.scenario
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     methods = args.methods.split(",")
-    t0 = time.perf_counter()
-    results = {m: run_trials(m, sc, trials=args.trials, seed=args.seed, jobs=args.jobs, plant=plant,
-                             backend=args.backend, scheduler=args.scheduler) for m in methods}
-    wall = time.perf_counter() - t0
-    kind = "development" if args.seed < 1000 else "fresh (reported)"
+    C = run_comparison(methods, sc, args.trials, args.seed, plant, jobs=args.jobs, backend=args.backend,
+                       scheduler=args.scheduler)
+    wall = C["wall_s"]
+    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
     extra = f", offboard {sc.offboard_mode}, {sc.trajectory_family}"
     extra += f", config {args.config}" if args.config else ""
     print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs\n")
     print("| method | successes | rate | Wilson 95 % | phi_error (rad, mean +- sd) | failures |")
     print("|---|---|---|---|---|---|")
-    summaries = {}
     for m in methods:
-        s = summarize(results[m])
-        summaries[m] = s
+        s, phi = C["summaries"][m], C["phi_error"][m]
         lo, hi = s["ci95"]
         fails = "; ".join(f"{k}: {v}" for k, v in s["failures_by_reason"].items())
-        phi = [r.impact["phi_error"] for r in results[m] if r.impact]  # at the plane, whatever the verdict
-        roll = f"{statistics.fmean(phi):+.3f} +- {statistics.pstdev(phi):.3f} ({len(phi)})" if phi else "-"
+        roll = f"{phi['mean']:+.3f} +- {phi['sd']:.3f} ({phi['n']})" if phi else "-"
         print(f"| {m} | {s['successes']}/{s['trials']} | {s['success_rate']:.1%} | [{lo:.1%}, {hi:.1%}] | {roll} | "
               f"{fails} |")
-    rows = []
-    for a, b, what in TESTS:
-        if a not in results or b not in results:
-            continue
-        oa, ob = outcomes(results[a]), outcomes(results[b])
-        r = noninferiority(oa, ob, MARGIN) if what.startswith("non") else mcnemar(oa, ob)
-        rows.append({"a": a, "b": b, "test": what, **r})
-    for row, adj in zip(rows, holm([r["p_value"] for r in rows]), strict=True):
-        row["p_holm"] = adj
+    rows = C["tests"]
     if rows:
         print("\n| test | a only | b only | p | p (Holm) |")
         print("|---|---|---|---|---|")
@@ -97,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"plant": args.plant, "config": args.config, "seed": args.seed, "trials": args.trials,
-                       "wind": args.wind, "wall_s": wall, "summaries": summaries, "tests": rows,
+                       "wind": args.wind, "wall_s": wall, "summaries": C["summaries"], "tests": rows,
                        "scenario": sc.to_dict()}, fh, indent=1)
     return 0
 

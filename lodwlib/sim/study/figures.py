@@ -1,7 +1,8 @@
 """The study's figures (PNG, matplotlib's Agg backend) from its data; the only module of the study that draws.
 
 Every figure is drawn from the JSON-serialisable data of :func:`~lodwlib.sim.study.run_study`
-(``R["figure_data"]`` and ``R["maps"]``), so a stored ``results.json`` redraws them without a trial.
+(``R["figure_data"]``, ``R["maps"]`` and ``R["px4"]["envelope"]``), so a stored ``results.json``
+redraws them without a trial.
 matplotlib (extra ``lodwlib[plot]``) is imported when a figure is drawn, not with the module.
 Conventions: every axis carries its unit, one physical quantity per axis, legends outside the data,
 the plant in the title.
@@ -15,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from ...plotting import pyplot
+from ...plotting import plot_success_map, pyplot
 from .. import SUCCESS_BOX
+from .px4 import envelope_counts
 from .runner import MAP_METHODS
 
-__all__ = ["DPI", "FIGURE_FILES", "draw_figures", "fig_maps", "fig_ocpcomp", "fig_plannercomp"]
+__all__ = ["DPI", "FIGURE_FILES", "draw_envelope", "draw_figures", "fig_maps", "fig_ocpcomp", "fig_plannercomp"]
 
 #: Resolution of the PNGs (dots per inch).
 DPI = 120
@@ -29,6 +31,7 @@ FIGURE_FILES = {
     "plannercomp_b": "plannercomp_b_min_tf_dis.png",
     "ocpcomp": "ocpcomp_trial.png",
     "maps": "success_maps.png",
+    "envelope": "envelope.png",
 }
 #: Map cell marked as the frozen scenario (inclination deg, speed m/s).
 FROZEN_CELL = (70, 3)
@@ -169,6 +172,26 @@ def fig_maps(maps: Mapping[str, Any], figdir: str, plant: str = "sagittal") -> s
     return _save(plt, fig, os.path.join(figdir, FIGURE_FILES["maps"]))
 
 
+def draw_envelope(env: Mapping[str, Any], path: str | os.PathLike[str], title: str = "") -> str:
+    """The success maps of :func:`~lodwlib.sim.study.px4.run_envelope`'s result (one panel per heading).
+
+    Drawn by :func:`lodwlib.plotting.plot_success_map`, with ``successes/trials`` in every cell.
+
+    Parameters
+    ----------
+    env : dict
+        :func:`~lodwlib.sim.study.px4.run_envelope`'s result (or ``R["px4"]["envelope"]``).
+    path : path
+        The image file.
+    title : str
+    """
+    counts = np.asarray(envelope_counts(env), dtype=int).reshape(
+        len(env["headings"]), len(env["inclinations"]), len(env["speeds"]), 2)
+    rates = counts[..., 0] / np.maximum(counts[..., 1], 1)
+    plot_success_map(rates, env["inclinations"], env["speeds"], env["headings"], path, title=title, counts=counts)
+    return os.fspath(path)
+
+
 def draw_figures(R: Mapping[str, Any], figdir: str | os.PathLike[str]) -> dict[str, str]:
     """Draw every figure whose data ``R`` holds into ``figdir``; returns ``{key: path}`` (keys of ``R["figures"]``).
 
@@ -189,4 +212,9 @@ def draw_figures(R: Mapping[str, Any], figdir: str | os.PathLike[str]) -> dict[s
         out["ocpcomp"] = fig_ocpcomp(fd["ocpcomp"], figdir)
     if "maps" in R:
         out["maps"] = fig_maps(R["maps"], figdir)
+    env = R.get("px4", {}).get("envelope")
+    if env:
+        out["envelope"] = draw_envelope(env, os.path.join(figdir, FIGURE_FILES["envelope"]),
+                                        title=f"{env['method'].upper()}, px4 plant, realistic world, {env['trials']} "
+                                              f"trials per cell, seed {env['seed']}")
     return out
