@@ -50,6 +50,8 @@ from .. import (
     summarize,
     wilson_interval,
 )
+from ..simconfig import SimConfig
+from .px4 import FRESH_SEED, run_comparison, run_envelope, run_methods, thrust_never_hurts
 
 __all__ = [
     "ABLATIONS",
@@ -61,6 +63,7 @@ __all__ = [
     "PAIRS",
     "PLANT_VARIANTS",
     "PRESETS",
+    "PX4_BLOCKS",
     "StudyConfig",
     "TABLE_METHODS",
     "cochran_q",
@@ -75,14 +78,15 @@ __all__ = [
     "ocpcomp_data",
     "pair_tests",
     "plannercomp_data",
+    "px4_plant_factory",
     "rotorpy_available",
     "rotorpy_no_aero",
     "run_ablations",
     "run_diagnostics",
     "run_headings",
     "run_maps",
-    "run_methods",
     "run_plant_variant",
+    "run_px4",
     "run_study",
     "sagittal_no_drag",
     "shipped_library",
@@ -113,6 +117,21 @@ ABLATIONS: tuple[tuple[str, dict[str, Any], str, str], ...] = (
     ("ow+at+d", {}, "ow+at", "OW+AT+D: AT with the estimate fed forward, f = f_p - m d.b3"),
     ("te+at", {"trajectory_family": "ruckig"}, "te+at", "TE+AT, ruckig family (jerk-limited segments)"),
     ("ow+tr", {"trajectory_family": "ruckig"}, "ow+tr", "OW+TR, ruckig family (jerk-limited segments)"),
+)
+#: The px4 part's comparisons (issue 12), all in the realistic world ``Scenario()`` on the px4 plant:
+#: (key, title, :class:`~lodwlib.sim.Scenario` changes, the :class:`StudyConfig` fields of its
+#: methods and of its trials, the goal on OW+TR's success rate or None).  The ablations fly the
+#: headline's trials (``px4_trials``, the same seeds).
+PX4_BLOCKS: tuple[tuple[str, str, dict[str, Any], str, str, float | None], ...] = (
+    ("headline", "the paper's conditions (70 deg, 3 m/s)", {}, "px4_methods", "px4_trials", 0.90),
+    ("hold", "ablation: the end thrust held past the planned contact (`past_contact = \"hold\"`)",
+     {"past_contact": "hold"}, "px4_hold_methods", "px4_trials", None),
+    ("ruckig", "ablation: ruckig's jerk-limited segments (`trajectory_family = \"ruckig\"`)",
+     {"trajectory_family": "ruckig"}, "px4_ruckig_methods", "px4_trials", None),
+    ("headwind", "2 m/s headwind with gusts (`Scenario(wind=2.0)`)", {"wind": 2.0}, "px4_wind_methods",
+     "px4_wind_trials", 0.85),
+    ("fast", "3.5 m/s into 60 deg (`Scenario(speed=3.5, inclination_deg=60.0)`, examples/sim_fast_60deg.toml)",
+     {"speed": 3.5, "inclination_deg": 60.0}, "px4_fast_methods", "px4_fast_trials", 0.90),
 )
 #: Time window (s) of the ocpcomp figure, relative to the start of OW+TR's attitude stage.
 OCP_WINDOW = (-0.3, 0.6)
@@ -169,45 +188,97 @@ class StudyConfig:
         also sizes the logged RotorPy trials.
     ablations : bool
         Run :data:`ABLATIONS` (with ``trials`` and ``rotorpy_trials``).
+    px4_trials : int
+        Paired trials per method of the px4 headline (``Scenario()``, the realistic world, on the
+        px4 plant) and of its ablations (:data:`PX4_BLOCKS`).
+    px4_methods, px4_hold_methods, px4_ruckig_methods : tuple of str
+        Methods of the headline and of its ablations (an empty tuple skips an ablation).
+    px4_wind_trials : int
+        Trials per method in the 2 m/s headwind.
+    px4_wind_methods : tuple of str
+    px4_fast_trials : int
+        Trials per method at 3.5 m/s into 60 deg.
+    px4_fast_methods : tuple of str
+    envelope_trials : int
+        Trials per cell of the envelope (px4 plant, realistic world).
+    envelope_method : str
+    envelope_inclinations, envelope_speeds, envelope_headings : tuple of float
+        The envelope's axes (deg, m/s, deg).
+
+    The sagittal and RotorPy parts fly the idealised reference world (``Scenario.idealised()``),
+    the px4 parts the realistic one (``Scenario()``).  ``seed`` >= 10^6 is fresh (never tuned on),
+    below 1000 a development seed (all tuning was done on seeds 0-999).
     """
 
     label: str = "full"
-    trials: int = 500
-    seed: int = 0
+    trials: int = 200
+    seed: int = FRESH_SEED
     jobs: int = 2
     backend: str = "loky"
     scheduler: str | None = None
     methods: tuple = TABLE_METHODS
-    map_trials: int = 30
+    map_trials: int = 10
     map_inclinations: tuple = (30, 40, 50, 60, 70, 80, 90)
     map_speeds: tuple = (-1, 0, 1, 2, 3, 4)
     low_inclinations: tuple = (0, 10, 20)
-    heading_trials: int = 100
+    heading_trials: int = 30
     headings: tuple = HEADINGS
     heading_methods: tuple = MAP_METHODS
-    rotorpy_trials: int = 100
+    rotorpy_trials: int = 30
     rotorpy_methods: tuple = ("ow+tr", "ow+at", "te+at", "oracle")
     rotorpy_winds: tuple = (0.0, 2.0)
-    sensitivity_trials: int = 200
-    diag_trials: int = 60
+    sensitivity_trials: int = 100
+    diag_trials: int = 20
     diag_methods: tuple = ("ow+tr", "ow+at", "te+at", "oracle")
-    plant_diag_trials: int = 200
-    rotorpy_diag_trials: int = 40
+    plant_diag_trials: int = 60
+    rotorpy_diag_trials: int = 10
     ablations: bool = True
+    px4_trials: int = 100
+    px4_methods: tuple = ("ow+tr", "ow+at", "te+at", "ow+at+d", "ow+tr-paper")
+    px4_hold_methods: tuple = ("ow+tr", "ow+at", "te+at")
+    px4_ruckig_methods: tuple = ("ow+tr", "te+at")
+    px4_wind_trials: int = 60
+    px4_wind_methods: tuple = ("ow+tr", "ow+at+d", "te+at")
+    px4_fast_trials: int = 100
+    px4_fast_methods: tuple = ("ow+tr", "ow+at", "te+at")
+    envelope_trials: int = 8
+    envelope_method: str = "ow+tr"
+    envelope_inclinations: tuple = (40.0, 55.0, 70.0, 85.0)
+    envelope_speeds: tuple = (1.0, 3.0, 5.0)
+    envelope_headings: tuple = (90.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("trials", "jobs", "seed", "map_trials", "heading_trials", "rotorpy_trials", "sensitivity_trials",
-                     "diag_trials", "plant_diag_trials", "rotorpy_diag_trials"):
+                     "diag_trials", "plant_diag_trials", "rotorpy_diag_trials", "px4_trials", "px4_wind_trials",
+                     "px4_fast_trials", "envelope_trials"):
             v = getattr(self, name)
             lo = 1 if name in ("trials", "jobs") else 0
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise InvalidInputError(f"{name} must be an integer >= {lo}, got {v!r}")
-        for name in ("methods", "rotorpy_methods", "diag_methods", "heading_methods"):
+        for name in ("methods", "rotorpy_methods", "diag_methods", "heading_methods", "px4_methods",
+                     "px4_hold_methods", "px4_ruckig_methods", "px4_wind_methods", "px4_fast_methods"):
+            if isinstance(getattr(self, name), str):
+                raise InvalidInputError(f"{name} must be a sequence of methods, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(getattr(self, name)))
             bad = [m for m in getattr(self, name) if m not in METHODS]
             if bad:
                 raise InvalidInputError(f"{name} must be methods of {list(METHODS)}, got {bad}")
+        if self.envelope_method not in METHODS:
+            raise InvalidInputError(f"envelope_method must be one of {list(METHODS)}, got {self.envelope_method!r}")
         for name in ("map_inclinations", "map_speeds", "low_inclinations", "headings", "rotorpy_winds"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
+        for name in ("envelope_inclinations", "envelope_speeds", "envelope_headings"):
+            axis = getattr(self, name)
+            try:
+                axis = tuple(float(v) for v in axis)
+            except (TypeError, ValueError) as exc:
+                raise InvalidInputError(f"{name} must be a sequence of numbers, got {axis!r}") from exc
+            if not all(math.isfinite(v) for v in axis) or (self.envelope_trials > 0 and not axis):
+                raise InvalidInputError(f"{name} must hold finite numbers (at least one), got {axis!r}")
+            object.__setattr__(self, name, axis)
+        if any(not 0.0 <= v <= 90.0 for v in self.envelope_inclinations):
+            raise InvalidInputError(f"envelope_inclinations must lie in [0, 90] deg, "
+                                    f"got {self.envelope_inclinations!r}")
         check_options(self.jobs, self.backend, self.scheduler)
         if self.heading_trials > 0 and len(set(self.headings)) < 2:
             raise InvalidInputError(f"headings must hold at least two distinct values, got {self.headings!r}")
@@ -229,11 +300,16 @@ PRESETS: dict[str, dict[str, Any]] = {
     "full": {},
     "quick": dict(label="quick", trials=40, map_trials=3, map_inclinations=(30, 50, 70, 90),
                   map_speeds=(-1, 0, 1, 2, 3, 4), heading_trials=6, rotorpy_trials=6,
-                  sensitivity_trials=20, diag_trials=10, plant_diag_trials=20, rotorpy_diag_trials=4),
+                  sensitivity_trials=20, diag_trials=10, plant_diag_trials=20, rotorpy_diag_trials=4,
+                  px4_trials=4, px4_wind_trials=2, px4_fast_trials=2, envelope_trials=1, envelope_headings=(90.0,)),
     "smoke": dict(label="smoke", trials=3, jobs=1, map_trials=1, map_inclinations=(50, 70), map_speeds=(0, 3),
                   low_inclinations=(10,), heading_trials=1, heading_methods=("ow+tr",), ablations=False,
                   rotorpy_trials=1, rotorpy_methods=("ow+tr",), rotorpy_winds=(0.0,), sensitivity_trials=2,
-                  diag_trials=2, diag_methods=("ow+tr", "ow+at"), plant_diag_trials=1, rotorpy_diag_trials=0),
+                  diag_trials=2, diag_methods=("ow+tr", "ow+at"), plant_diag_trials=1, rotorpy_diag_trials=0,
+                  px4_trials=1, px4_methods=("ow+tr", "ow+at", "te+at"), px4_hold_methods=(),
+                  px4_ruckig_methods=("ow+tr",), px4_wind_trials=0, px4_fast_trials=0, envelope_trials=1,
+                  envelope_inclinations=(55.0, 70.0),
+                  envelope_speeds=(3.0,), envelope_headings=(90.0,)),
 }
 
 
@@ -328,23 +404,6 @@ def pair_tests(res: Mapping[str, Sequence[TrialResult]],
             ra, rb = sum(oa) / len(oa), sum(ob) / len(ob)
             out.append({"a": a, "b": b, "rate_a": ra, "rate_b": rb, "difference": ra - rb, **t})
     return out
-
-
-def run_methods(methods: Sequence[str], scenario: Scenario, trials: int, seed: int = 0, jobs: int = 1,
-                plant: str = "sagittal", tag: str = "", *, backend: str = "loky",
-                scheduler: str | None = None) -> dict[str, list[TrialResult]]:
-    """``trials`` paired trials of every method (one :func:`~lodwlib.sim.run_trials` each), logged with timing.
-
-    ``jobs``, ``backend`` and ``scheduler`` are :func:`~lodwlib.sim.run_trials`'s.
-    """
-    res = {}
-    for m in methods:
-        t0 = time.perf_counter()
-        res[m] = run_trials(m, scenario, trials=trials, seed=seed, jobs=jobs, plant=plant, backend=backend,
-                            scheduler=scheduler)
-        logger.info("  [%s] %-7s %d/%d in %.0f s", tag or plant, m, sum(outcomes(res[m])), trials,
-                    time.perf_counter() - t0)
-    return res
 
 
 def _where(cfg: StudyConfig) -> dict[str, Any]:
@@ -654,8 +713,8 @@ def run_maps(cfg: StudyConfig) -> dict[str, Any]:
         for inc in cfg.map_inclinations:
             row, rrow, nrow, crow = [], [], [], []
             for v in cfg.map_speeds:
-                rr = run_trials(m, Scenario(inclination_deg=float(inc), speed=float(v)), trials=cfg.map_trials,
-                                seed=cfg.seed, **_where(cfg))
+                rr = run_trials(m, Scenario.idealised(inclination_deg=float(inc), speed=float(v)),
+                                trials=cfg.map_trials, seed=cfg.seed, **_where(cfg))
                 k = sum(outcomes(rr))
                 row.append(k / len(rr))
                 crow.append(list(wilson_interval(k, len(rr))))
@@ -671,7 +730,7 @@ def run_maps(cfg: StudyConfig) -> dict[str, Any]:
     out["low_inclination"] = {}
     for m in MAP_METHODS:
         for inc in cfg.low_inclinations:
-            rr = run_trials(m, Scenario(inclination_deg=float(inc)), trials=cfg.map_trials, seed=cfg.seed,
+            rr = run_trials(m, Scenario.idealised(inclination_deg=float(inc)), trials=cfg.map_trials, seed=cfg.seed,
                             **_where(cfg))
             s = summarize(rr)
             out["low_inclination"].setdefault(m, {})[f"{inc:g}"] = {
@@ -683,9 +742,54 @@ def run_maps(cfg: StudyConfig) -> dict[str, Any]:
 
 def run_headings(cfg: StudyConfig) -> dict[str, Any]:
     """:func:`heading_check` of the frozen scenario for every method of ``cfg.heading_methods``."""
-    return {m: heading_check(m, Scenario(), cfg.headings, cfg.heading_trials, cfg.seed, cfg.jobs,
+    return {m: heading_check(m, Scenario.idealised(), cfg.headings, cfg.heading_trials, cfg.seed, cfg.jobs,
                              backend=cfg.backend, scheduler=cfg.scheduler)
             for m in cfg.heading_methods}
+
+
+def px4_plant_factory() -> Any:
+    """The px4 plant of the study: ``SimConfig(Scenario()).px4_factory()`` (attitude mode, PX4's defaults)."""
+    return SimConfig(Scenario()).px4_factory()
+
+
+def run_px4(cfg: StudyConfig) -> dict[str, Any]:
+    """The px4 part (issue 12): :data:`PX4_BLOCKS` and the envelope, in ``Scenario()`` on the px4 plant.
+
+    Every block is :func:`~lodwlib.sim.study.px4.run_comparison` of its methods (``Scenario()``
+    with the block's changes; the test family :data:`~lodwlib.sim.study.px4.PX4_TESTS` where both
+    methods ran, Holm-corrected within the block); ``thrust_never_hurts`` holds, for every block with
+    both OW+TR and OW+AT, the one-sided McNemar test "is TR significantly worse than AT"
+    (:func:`~lodwlib.sim.study.px4.thrust_never_hurts`).  Blocks without methods or trials are absent.
+
+    Returns
+    -------
+    dict
+        ``plant``, ``offboard_mode``, ``scenario`` (the base ``Scenario()``), ``blocks`` (key ->
+        ``title``, ``changes``, ``goal_rate`` and the comparison), ``thrust_never_hurts`` (list)
+        and, with ``envelope_trials`` > 0, ``envelope`` (:func:`~lodwlib.sim.study.px4.run_envelope`).
+    """
+    base = Scenario()
+    plant = px4_plant_factory()
+    out: dict[str, Any] = {"plant": "px4", "offboard_mode": base.offboard_mode, "scenario": base.to_dict(),
+                           "blocks": {}, "thrust_never_hurts": []}
+    for key, title, changes, methods_field, trials_field, goal in PX4_BLOCKS:
+        methods, n = getattr(cfg, methods_field), getattr(cfg, trials_field)
+        if not methods or n <= 0:
+            continue
+        logger.info("px4 plant, %s: %d methods x %d trials", title, len(methods), n)
+        block = run_comparison(methods, base.replace(**changes), n, cfg.seed, plant, jobs=cfg.jobs,
+                               backend=cfg.backend, scheduler=cfg.scheduler, tag=f"px4 {key}")
+        out["blocks"][key] = {"title": title, "changes": dict(changes), "goal_rate": goal, **block}
+        check = thrust_never_hurts(block["outcomes"])
+        if check is not None:
+            out["thrust_never_hurts"].append({"block": key, **check})
+    if cfg.envelope_trials > 0:
+        logger.info("px4 envelope: %d cells x %d trials (%s)", len(cfg.envelope_inclinations)
+                    * len(cfg.envelope_speeds) * len(cfg.envelope_headings), cfg.envelope_trials, cfg.envelope_method)
+        out["envelope"] = run_envelope(cfg.envelope_method, base, cfg.envelope_inclinations, cfg.envelope_speeds,
+                                       cfg.envelope_headings, cfg.envelope_trials, cfg.seed, plant, jobs=cfg.jobs,
+                                       backend=cfg.backend, scheduler=cfg.scheduler)
+    return out
 
 
 def run_ablations(cfg: StudyConfig, R: Mapping[str, Any]) -> dict[str, Any]:
@@ -699,7 +803,7 @@ def run_ablations(cfg: StudyConfig, R: Mapping[str, Any]) -> dict[str, Any]:
         for method, changes, paired, label in ABLATIONS:
             if paired not in base or "ow+tr" not in base:
                 continue
-            r = run_methods([method], Scenario(**changes), n, cfg.seed, cfg.jobs, plant,
+            r = run_methods([method], Scenario.idealised(**changes), n, cfg.seed, cfg.jobs, plant,
                             f"ablation {plant}: {label}", backend=cfg.backend, scheduler=cfg.scheduler)[method]
             got = outcomes(r)
             rows.append({"method": method, "base": paired, "changes": changes, "label": label, "summary": summarize(r),
@@ -716,7 +820,7 @@ def run_diagnostics(cfg: StudyConfig, R: dict[str, Any]) -> None:
 
 def _run_diagnostics(cfg: StudyConfig, R: dict[str, Any]) -> None:
     t0 = time.perf_counter()
-    sc = Scenario()
+    sc = Scenario.idealised()
     D: dict[str, Any] = {"terminal_window": terminal_window(sc.inclination,
                                                             shipped_library().spec.scan.normal_speed,
                                                             *SUCCESS_BOX["v_rn"])}
@@ -801,7 +905,7 @@ def ocpcomp_data(index: int, seed: int) -> dict[str, Any]:
 
     Times are relative to the start of OW+TR's attitude stage, within :data:`OCP_WINDOW`.
     """
-    sc = Scenario()
+    sc = Scenario.idealised()
     mass = SagittalParams().mass
     logs = {m: logged_trial(m, sc, seed, index) for m in ("ow+tr", "ow+at")}
     ref = logs["ow+tr"]
@@ -845,10 +949,11 @@ def run_study(cfg: StudyConfig, *, paper: Mapping[str, Any] | None = None, repo:
     Returns
     -------
     dict
-        ``config``, ``machine``, ``wall_time_s``, ``command``, ``paper``, ``scenario``, ``sagittal``
-        (summaries), ``sagittal_outcomes``, ``sagittal_mcnemar``, ``solved_tf``, ``figure_data``,
-        ``maps``, ``headings``, ``rotorpy``, ``ablations``, ``sensitivity_attitude_lead_0``,
-        ``diagnostics``; parts with 0 trials are absent.
+        ``config``, ``machine``, ``wall_time_s``, ``command``, ``paper``, ``px4`` (:func:`run_px4`,
+        the realistic world), ``scenario`` (the idealised reference world of the other parts),
+        ``sagittal`` (summaries), ``sagittal_outcomes``, ``sagittal_mcnemar``, ``solved_tf``,
+        ``figure_data``, ``maps``, ``headings``, ``rotorpy``, ``ablations``,
+        ``sensitivity_attitude_lead_0``, ``diagnostics``; parts with 0 trials are absent.
     """
     if not isinstance(cfg, StudyConfig):
         raise InvalidInputError(f"cfg must be a StudyConfig, got {type(cfg).__name__}")
@@ -860,12 +965,20 @@ def _run_study(cfg: StudyConfig, config: dict[str, Any], paper: Mapping[str, Any
                repo: str | os.PathLike[str] | None, command: str | None) -> dict[str, Any]:
     wall: dict[str, float] = {}
     t_all = time.perf_counter()
-    sc = Scenario()
+    sc = Scenario.idealised()
     R: dict[str, Any] = {"config": config, "machine": machine_info(repo), "wall_time_s": wall,
                          "command": command, "paper": dict(paper or {}), "scenario": sc.to_dict()}
 
-    logger.info("Tables I-II, sagittal plant: %d methods x %d paired trials, jobs=%d", len(cfg.methods), cfg.trials,
-                cfg.jobs)
+    if max(cfg.px4_trials, cfg.px4_wind_trials, cfg.px4_fast_trials, cfg.envelope_trials) > 0:
+        if rotorpy_available():
+            t0 = time.perf_counter()
+            R["px4"] = run_px4(cfg)
+            wall["px4"] = time.perf_counter() - t0
+        else:
+            R["px4_skipped"] = "the px4 plant needs rotorpy (pip install 'lodwlib[rotorpy]')"
+
+    logger.info("Tables I-II, sagittal plant (idealised): %d methods x %d paired trials, jobs=%d", len(cfg.methods),
+                cfg.trials, cfg.jobs)
     t0 = time.perf_counter()
     sag = run_methods(cfg.methods, sc, cfg.trials, cfg.seed, cfg.jobs, "sagittal", backend=cfg.backend,
                       scheduler=cfg.scheduler)
@@ -907,8 +1020,8 @@ def _run_study(cfg: StudyConfig, config: dict[str, Any], paper: Mapping[str, Any
         for w in cfg.rotorpy_winds:
             logger.info("RotorPy, wind %g m/s: %d methods x %d trials", w, len(cfg.rotorpy_methods),
                         cfg.rotorpy_trials)
-            rp = run_methods(cfg.rotorpy_methods, Scenario(wind=float(w)), cfg.rotorpy_trials, cfg.seed, cfg.jobs,
-                             "rotorpy", f"rotorpy wind {w:g}", backend=cfg.backend, scheduler=cfg.scheduler)
+            rp = run_methods(cfg.rotorpy_methods, Scenario.idealised(wind=float(w)), cfg.rotorpy_trials, cfg.seed,
+                             cfg.jobs, "rotorpy", f"rotorpy wind {w:g}", backend=cfg.backend, scheduler=cfg.scheduler)
             R["rotorpy"][f"{w:g}"] = {"wind": w, "summaries": {m: full_summary(r) for m, r in rp.items()},
                                       "mcnemar": pair_tests(rp), "outcomes": {m: outcomes(r) for m, r in rp.items()}}
         wall["tables_rotorpy"] = time.perf_counter() - t0
@@ -924,8 +1037,8 @@ def _run_study(cfg: StudyConfig, config: dict[str, Any], paper: Mapping[str, Any
     if cfg.sensitivity_trials > 0:
         t0 = time.perf_counter()
         logger.info("Sensitivity: attitude_lead = 0, %d trials per method", cfg.sensitivity_trials)
-        sens = run_methods(cfg.methods, Scenario(attitude_lead=0.0), cfg.sensitivity_trials, cfg.seed, cfg.jobs,
-                           "sagittal", "lead 0", backend=cfg.backend, scheduler=cfg.scheduler)
+        sens = run_methods(cfg.methods, Scenario.idealised(attitude_lead=0.0), cfg.sensitivity_trials, cfg.seed,
+                           cfg.jobs, "sagittal", "lead 0", backend=cfg.backend, scheduler=cfg.scheduler)
         R["sensitivity_attitude_lead_0"] = {"summaries": {m: summarize(r) for m, r in sens.items()},
                                             "mcnemar": pair_tests(sens)}
         wall["sensitivity"] = time.perf_counter() - t0
