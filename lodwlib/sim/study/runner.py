@@ -32,6 +32,7 @@ from scipy.stats import chi2
 
 from ..._parallel import check_options, local_cluster, parallel_map
 from ...constants import GRAVITY
+from ...controller import Stage
 from ...dynamics import surface_frame
 from ...errors import InvalidInputError
 from ...library import Library
@@ -55,6 +56,7 @@ from .px4 import FRESH_SEED, run_comparison, run_envelope, run_methods, thrust_n
 
 __all__ = [
     "ABLATIONS",
+    "ATTITUDE_STATUS",
     "DURATION_BIN",
     "FIGURE_DIGITS",
     "HEADINGS",
@@ -120,19 +122,21 @@ ABLATIONS: tuple[tuple[str, dict[str, Any], str, str], ...] = (
 )
 #: The px4 part's comparisons (issue 12), all in the realistic world ``Scenario()`` on the px4 plant:
 #: (key, title, :class:`~lodwlib.sim.Scenario` changes, the :class:`StudyConfig` fields of its
-#: methods and of its trials, the goal on OW+TR's success rate or None).  The ablations fly the
-#: headline's trials (``px4_trials``, the same seeds).
-PX4_BLOCKS: tuple[tuple[str, str, dict[str, Any], str, str, float | None], ...] = (
-    ("headline", "the paper's conditions (70 deg, 3 m/s)", {}, "px4_methods", "px4_trials", 0.90),
+#: methods and of its trials).  The ablations fly the headline's trials (``px4_trials``, the same
+#: seeds).
+PX4_BLOCKS: tuple[tuple[str, str, dict[str, Any], str, str], ...] = (
+    ("headline", "the paper's conditions (70 deg, 3 m/s)", {}, "px4_methods", "px4_trials"),
     ("hold", "ablation: the end thrust held past the planned contact (`past_contact = \"hold\"`)",
-     {"past_contact": "hold"}, "px4_hold_methods", "px4_trials", None),
+     {"past_contact": "hold"}, "px4_hold_methods", "px4_trials"),
     ("ruckig", "ablation: ruckig's jerk-limited segments (`trajectory_family = \"ruckig\"`)",
-     {"trajectory_family": "ruckig"}, "px4_ruckig_methods", "px4_trials", None),
+     {"trajectory_family": "ruckig"}, "px4_ruckig_methods", "px4_trials"),
     ("headwind", "2 m/s headwind with gusts (`Scenario(wind=2.0)`)", {"wind": 2.0}, "px4_wind_methods",
-     "px4_wind_trials", 0.85),
+     "px4_wind_trials"),
     ("fast", "3.5 m/s into 60 deg (`Scenario(speed=3.5, inclination_deg=60.0)`, examples/sim_fast_60deg.toml)",
-     {"speed": 3.5, "inclination_deg": 60.0}, "px4_fast_methods", "px4_fast_trials", 0.90),
+     {"speed": 3.5, "inclination_deg": 60.0}, "px4_fast_methods", "px4_fast_trials"),
 )
+#: The status a :class:`~lodwlib.sim.TrialLog` records in the controller's attitude stage.
+ATTITUDE_STATUS = str(Stage.ATTITUDE)
 #: Time window (s) of the ocpcomp figure, relative to the start of OW+TR's attitude stage.
 OCP_WINDOW = (-0.3, 0.6)
 #: Digits kept for the per-trial figure data stored in results.json.
@@ -598,7 +602,7 @@ def diag_logged_trial(method: str, scenario: Scenario, seed: int, index: int, pl
     r = lg["result"]
     kin = contact_kinematics(lg, scenario.inclination, scenario.rate)
     t, d, vn = lg["t"], kin["d"], kin["v_rn"]
-    att = np.flatnonzero(lg["status"] == "attitude_stage")
+    att = np.flatnonzero(lg["status"] == ATTITUDE_STATUS)
     out: dict[str, Any] = {"index": index, "method": method, "success": r.success, "reason": r.reason,
                            "touched": r.impact is not None}
     if att.size == 0 or not math.isfinite(lg["plan_end"]):
@@ -765,21 +769,21 @@ def run_px4(cfg: StudyConfig) -> dict[str, Any]:
     -------
     dict
         ``plant``, ``offboard_mode``, ``scenario`` (the base ``Scenario()``), ``blocks`` (key ->
-        ``title``, ``changes``, ``goal_rate`` and the comparison), ``thrust_never_hurts`` (list)
+        ``title``, ``changes`` and the comparison), ``thrust_never_hurts`` (list)
         and, with ``envelope_trials`` > 0, ``envelope`` (:func:`~lodwlib.sim.study.px4.run_envelope`).
     """
     base = Scenario()
     plant = px4_plant_factory()
     out: dict[str, Any] = {"plant": "px4", "offboard_mode": base.offboard_mode, "scenario": base.to_dict(),
                            "blocks": {}, "thrust_never_hurts": []}
-    for key, title, changes, methods_field, trials_field, goal in PX4_BLOCKS:
+    for key, title, changes, methods_field, trials_field in PX4_BLOCKS:
         methods, n = getattr(cfg, methods_field), getattr(cfg, trials_field)
         if not methods or n <= 0:
             continue
         logger.info("px4 plant, %s: %d methods x %d trials", title, len(methods), n)
         block = run_comparison(methods, base.replace(**changes), n, cfg.seed, plant, jobs=cfg.jobs,
                                backend=cfg.backend, scheduler=cfg.scheduler, tag=f"px4 {key}")
-        out["blocks"][key] = {"title": title, "changes": dict(changes), "goal_rate": goal, **block}
+        out["blocks"][key] = {"title": title, "changes": dict(changes), **block}
         check = thrust_never_hurts(block["outcomes"])
         if check is not None:
             out["thrust_never_hurts"].append({"block": key, **check})
@@ -909,7 +913,7 @@ def ocpcomp_data(index: int, seed: int) -> dict[str, Any]:
     mass = SagittalParams().mass
     logs = {m: logged_trial(m, sc, seed, index) for m in ("ow+tr", "ow+at")}
     ref = logs["ow+tr"]
-    att = np.flatnonzero(ref["status"] == "attitude_stage")
+    att = np.flatnonzero(ref["status"] == ATTITUDE_STATUS)
     t_att = float(ref["t"][att[0]]) if att.size else float(ref["t"][-1])
     out: dict[str, Any] = {"index": index, "plant": "sagittal", "window": list(OCP_WINDOW)}
     for m, lg in logs.items():
