@@ -23,11 +23,11 @@ from .px4 import (
     MARGIN,
     PX4_METHODS,
     PX4_TESTS,
+    holm_family,
     run_comparison,
     run_envelope,
     run_methods,
     seed_kind,
-    test_family,
     thrust_never_hurts,
 )
 from .report import evaluate_goals, read_results, refresh_goals, render_markdown, tables_text, write_results
@@ -65,6 +65,7 @@ __all__ = [
     "draw_figures",
     "evaluate_goals",
     "heading_check",
+    "holm_family",
     "read_results",
     "refresh_goals",
     "render_markdown",
@@ -76,7 +77,6 @@ __all__ = [
     "run_study",
     "seed_kind",
     "tables_text",
-    "test_family",
     "thrust_never_hurts",
     "wilson_consistent",
     "write_results",

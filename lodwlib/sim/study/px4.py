@@ -2,7 +2,7 @@
 
 The reusable parts of the px4 comparisons: :func:`run_comparison` runs a set of methods on one
 scenario and plant (paired trials through :func:`lodwlib.sim.run_trials`) and returns their
-summaries, outcomes and the Holm-corrected family of paired tests (:func:`test_family`);
+summaries, outcomes and the Holm-corrected family of paired tests (:func:`holm_family`);
 :func:`run_envelope` runs one method on every cell of an inclination x car speed x heading grid.
 ``scripts/px4_study.py``, ``scripts/envelope.py`` and the study's px4 part
 (:func:`lodwlib.sim.study.runner.run_px4`) call them.  Every dictionary returned is
@@ -28,12 +28,12 @@ __all__ = [
     "PX4_TESTS",
     "TEST_KINDS",
     "envelope_counts",
+    "holm_family",
     "phi_error_stats",
     "run_comparison",
     "run_envelope",
     "run_methods",
     "seed_kind",
-    "test_family",
     "thrust_never_hurts",
 ]
 
@@ -43,7 +43,7 @@ logger = logging.getLogger("lodwlib.sim.study")
 PX4_METHODS = ("ow+tr", "ow+at", "te+at", "ow+tr-paper", "ow+at+d")
 #: Non-inferiority margin of OW+TR against OW+AT (fraction of trials: 3 points).
 MARGIN = 0.03
-#: The kinds of paired test of :func:`test_family`.
+#: The kinds of paired test of :func:`holm_family`.
 TEST_KINDS = ("noninferiority", "mcnemar")
 #: The family of paired tests (a, b, kind), in the order shown; a test runs when both methods ran.
 PX4_TESTS: tuple[tuple[str, str, str], ...] = (
@@ -86,7 +86,7 @@ def phi_error_stats(results: Sequence[TrialResult]) -> dict[str, Any] | None:
     return {"mean": statistics.fmean(phi), "sd": statistics.pstdev(phi), "n": len(phi)}
 
 
-def test_family(outs: Mapping[str, Sequence[bool]], tests: Sequence[tuple[str, str, str]] = PX4_TESTS,
+def holm_family(outs: Mapping[str, Sequence[bool]], tests: Sequence[tuple[str, str, str]] = PX4_TESTS,
                 margin: float = MARGIN) -> list[dict[str, Any]]:
     """The paired tests of ``tests`` whose two methods are in ``outs``, Holm-corrected as one family.
 
@@ -150,7 +150,7 @@ def run_comparison(methods: Sequence[str], scenario: Scenario, trials: int, seed
     jobs, backend, scheduler
         Where the trials run (:func:`~lodwlib.sim.run_trials`).
     tests, margin
-        The family (:func:`test_family`).
+        The family (:func:`holm_family`).
     tag : str
         Label of the log lines.
 
@@ -159,7 +159,7 @@ def run_comparison(methods: Sequence[str], scenario: Scenario, trials: int, seed
     dict
         ``methods``, ``trials``, ``seed``, ``scenario`` (its dict), ``summaries``
         (:func:`~lodwlib.sim.summarize` per method), ``phi_error`` (:func:`phi_error_stats` per
-        method), ``outcomes`` (per method, by trial index), ``tests`` (:func:`test_family`) and
+        method), ``outcomes`` (per method, by trial index), ``tests`` (:func:`holm_family`) and
         ``wall_s``.
     """
     t0 = time.perf_counter()
@@ -168,7 +168,7 @@ def run_comparison(methods: Sequence[str], scenario: Scenario, trials: int, seed
     return {"methods": list(methods), "trials": trials, "seed": seed, "scenario": scenario.to_dict(),
             "summaries": {m: summarize(r) for m, r in res.items()},
             "phi_error": {m: phi_error_stats(r) for m, r in res.items()}, "outcomes": outs,
-            "tests": test_family(outs, tests, margin), "wall_s": time.perf_counter() - t0}
+            "tests": holm_family(outs, tests, margin), "wall_s": time.perf_counter() - t0}
 
 
 def run_envelope(method: str, scenario: Scenario, inclinations: Sequence[float], speeds: Sequence[float],
