@@ -1,8 +1,9 @@
 """The text of the reproduction study: ``results.md`` and ``results.json`` from the data of :func:`run_study`.
 
 Everything ``results.md`` shows is in the data first, so :func:`render_markdown` can rewrite the text from a
-stored ``results.json`` without running a trial.  The goals (issue 5) are re-evaluated from the stored
-summaries by :func:`refresh_goals` (their wording may change between runs).
+stored ``results.json`` without running a trial.  The goals (issue 12's on the px4 plant, issue 5's on the
+idealised references) are re-evaluated from the stored summaries and tests by :func:`refresh_goals`
+(their wording may change between runs).
 """
 
 from __future__ import annotations
@@ -16,10 +17,15 @@ from typing import Any
 import numpy as np
 
 from .. import SUCCESS_BOX, wilson_interval
+from .px4 import seed_kind
 from .runner import MAP_METHODS, terminal_window
 
 __all__ = [
+    "GOAL_SIGNIFICANCE",
     "PAPER_LABEL",
+    "PX4_GOAL_RATES",
+    "px4_section",
+    "seed_text",
     "evaluate_goals",
     "read_results",
     "refresh_goals",
@@ -30,6 +36,22 @@ __all__ = [
 
 #: The paper's row labels for our methods.
 PAPER_LABEL = {"ow+tr": "OW+TR", "ow+at": "OW", "te+at": "TE", "te+tr": "TE+TR", "oracle": "oracle"}
+#: Issue 12's goals on OW+TR's success rate, by px4 block (:data:`~lodwlib.sim.study.runner.PX4_BLOCKS`):
+#: (rate, short name of the configuration).
+PX4_GOAL_RATES = {"headline": (0.90, "the paper's conditions"), "headwind": (0.85, "2 m/s headwind"),
+                  "fast": (0.90, "3.5 m/s into 60 deg")}
+#: Level of the px4 goals' tests (Holm-adjusted p of the non-inferiority test; one-sided p of "TR worse").
+GOAL_SIGNIFICANCE = 0.05
+
+
+def seed_text(seed: int) -> str:
+    """The seed and its kind: fresh (never tuned on) or development (tuned on)."""
+    kind = seed_kind(seed)
+    if kind == "fresh":
+        return f"seed {seed}: fresh (seeds >= 10^6, never tuned on)"
+    if kind == "development":
+        return f"seed {seed}: development (seed < 1000, tuned on)"
+    return f"seed {seed}: neither a development seed (< 1000, tuned on) nor a fresh one (>= 10^6)"
 
 
 def fmt(x: Any, nd: int = 2) -> str:
@@ -56,8 +78,60 @@ def low_incl_text(mp: dict[str, Any]) -> str:
 
 
 
-def evaluate_goals(summ: dict[str, Any], tests: list[dict[str, Any]], plant: str) -> list[dict[str, Any]]:
-    """The goals of issue 5 with the measured numbers and PASS / MISS / REPORTED, from summaries and McNemar tests."""
+def _px4_goals(summ: dict[str, Any], tests: list[dict[str, Any]], block: str) -> list[dict[str, Any]]:
+    goals = []
+    target, where = PX4_GOAL_RATES.get(block, (None, block))
+    if target is not None and "ow+tr" in summ:
+        s = summ["ow+tr"]
+        goals.append({"goal": f"OW+TR >= {100 * target:.0f} % at {where}", "plant": f"px4, {block}",
+                      "measured": f"{100 * s['success_rate']:.1f} % ({s['successes']}/{s['trials']}, Wilson 95 % "
+                                  f"{100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %)",
+                      "status": "met" if s["success_rate"] >= target else "missed"})
+    if block != "headline":
+        return goals
+    ni = next((t for t in tests if t["kind"] == "noninferiority" and (t["a"], t["b"]) == ("ow+tr", "ow+at")), None)
+    if ni is not None:
+        goals.append({"goal": f"OW+TR not worse than OW+AT by {100 * ni['margin']:g} points (paired "
+                              f"non-inferiority, Holm p < {GOAL_SIGNIFICANCE:g})", "plant": "px4, headline",
+                      "measured": f"{ni['a_only']} OW+TR only, {ni['b_only']} OW+AT only, difference "
+                                  f"{100 * ni['difference']:+.1f} points, p = {ni['p_value']:.2g}, Holm p = "
+                                  f"{ni['p_holm']:.2g}",
+                      "status": "met" if ni["p_holm"] < GOAL_SIGNIFICANCE else "missed"})
+    te = next((t for t in tests if (t["a"], t["b"]) == ("ow+tr", "te+at")), None)
+    if te is not None:
+        a, b = summ["ow+tr"], summ["te+at"]
+        verdict = ("OW+TR better" if te["a_only"] > te["b_only"] else "TE+AT better") \
+            if te["p_holm"] < GOAL_SIGNIFICANCE else "no significant difference"
+        goals.append({"goal": "OW+TR tested against TE+AT (exact McNemar, Holm)", "plant": "px4, headline",
+                      "measured": f"OW+TR {100 * a['success_rate']:.1f} %, TE+AT {100 * b['success_rate']:.1f} %; "
+                                  f"{te['a_only']} / {te['b_only']} discordant, Holm p = {te['p_holm']:.2g}: "
+                                  f"{verdict}",
+                      "status": "met"})
+    return goals
+
+
+def _thrust_goal(checks: list[dict[str, Any]]) -> dict[str, Any]:
+    worse = [c for c in checks if c["p_value"] < GOAL_SIGNIFICANCE]
+    return {"goal": f"TR never significantly worse than AT (OW+TR vs OW+AT, one-sided exact McNemar, "
+                    f"p < {GOAL_SIGNIFICANCE:g} in no configuration)", "plant": "px4, every configuration with both",
+            "measured": "; ".join(f"{c['block']}: {c['a_only']} TR only / {c['b_only']} AT only, p = {c['p_value']:.2g}"
+                                  for c in checks) or "no configuration ran both",
+            "status": ("missed" if worse else "met") if checks else "missed"}
+
+
+def evaluate_goals(summ: dict[str, Any], tests: list[dict[str, Any]], plant: str,
+                   block: str | None = None) -> list[dict[str, Any]]:
+    """The goals of one plant's comparison with the measured numbers and their status.
+
+    On the idealised references (``plant`` ``"sagittal"`` or RotorPy) the goals of issue 5, PASS /
+    MISS / REPORTED, from summaries and McNemar tests (:func:`~lodwlib.sim.study.runner.pair_tests`).
+    On ``plant="px4"`` issue 12's goals of the px4 ``block`` (:data:`PX4_GOAL_RATES`; at the
+    headline also the non-inferiority of OW+TR against OW+AT and the test against TE+AT), met /
+    missed, from the block's summaries and its Holm-corrected test family
+    (:func:`~lodwlib.sim.study.px4.holm_family`).
+    """
+    if plant == "px4":
+        return _px4_goals(summ, tests, block or "headline")
     rate = {m: s["success_rate"] for m, s in summ.items()}
     goals = []
     t = next((x for x in tests if x["a"] == "ow+tr" and x["b"] == "te+at"), None)
@@ -93,6 +167,92 @@ def evaluate_goals(summ: dict[str, Any], tests: list[dict[str, Any]], plant: str
                       "status": "REPORTED"})
     return goals
 
+
+
+def _pct(s: Mapping[str, Any]) -> str:
+    return (f"{s['successes']}/{s['trials']} = {100 * s['success_rate']:.0f} % "
+            f"[{100 * s['ci95'][0]:.0f}, {100 * s['ci95'][1]:.0f}]")
+
+
+def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
+    """Markdown of the px4 part (:func:`~lodwlib.sim.study.runner.run_px4`): every block's table and tests, the
+    TR-vs-AT check, the envelope (``figure``: its image, relative to results.md), and issue 12's goals
+    (``P["goals"]``, from :func:`refresh_goals`)."""
+    sc = P["scenario"]
+    L = ["## Realistic flight, px4 plant", "",
+         "`Scenario()`, the realistic world of issue 12: the car's speed wanders (Ornstein-Uhlenbeck, std "
+         f"{sc['fluct_std']:g} m/s, {sc['fluct_tau']:g} s) and its body bumps (std {sc['bump_std']:g} m); the "
+         f"controller is told what a flight controller knows: a state {1000 * sc['state_latency']:.0f} ms old "
+         f"with noise (position {sc['position_noise']:g} m, velocity {sc['velocity_noise']:g} m/s, attitude "
+         f"{sc['attitude_noise_deg']:g} deg), detections at {sc['detection_rate']:g} Hz "
+         f"{1000 * sc['detection_latency']:.0f} ms late, and its setpoint acts "
+         f"{1000 * sc['compute_delay']:.0f} ms later. The plant is the px4 plant (`docs/px4-plant.md`: PX4's "
+         f"attitude P, rate PID and mixer on RotorPy's rotor-level model), offboard mode `{P['offboard_mode']}`, "
+         f"PX4's default parameters, its hover-thrust estimate wrong by up to +-{100 * sc['hover_thrust_error']:.0f} "
+         f"%; trajectory family `{sc['trajectory_family']}`, `past_contact = \"{sc['past_contact']}\"`. Trial `i` "
+         "has the same car, sensors and wind for every method and every configuration (paired). Success with its "
+         "Wilson 95 % interval; phi error: the roll error where the contact point crosses the surface plane "
+         "(mean +- sd over the trials that crossed it). Each configuration's tests are one family, "
+         "Holm-corrected: OW+TR not worse than OW+AT by the margin (one-sided paired non-inferiority), and the "
+         "exact two-sided McNemar test of OW+TR against TE+AT and of the thrust-stage variants; a test runs when "
+         "both its methods ran. Programmatic: `lodwlib.sim.study.run_comparison`, `run_envelope`; "
+         "`scripts/px4_study.py` and `scripts/envelope.py` run single configurations.", ""]
+    for key, b in P["blocks"].items():
+        L += [f"### {b['title'][0].upper() + b['title'][1:]}", "",
+              f"{b['trials']} paired trials per method"
+              + (", `Scenario(" + ", ".join(f"{k}={v!r}" for k, v in b["changes"].items()) + ")`"
+                 if b["changes"] else ", `Scenario()`") + f" (block `{key}`).", "",
+              "| method | success (Wilson 95 %) | phi error (rad) | failures by reason |", "|---|---|---|---|"]
+        for m, sm in b["summaries"].items():
+            phi = b["phi_error"].get(m)
+            fails = "; ".join(f"{k}: {v}" for k, v in sm["failures_by_reason"].items()) or "-"
+            L.append(f"| {m.upper()} | {_pct(sm)} | "
+                     + (f"{phi['mean']:+.3f} +- {phi['sd']:.3f} ({phi['n']})" if phi else "-") + f" | {fails} |")
+        L.append("")
+        if b["tests"]:
+            L += ["| test (a vs b) | a only | b only | p | p (Holm) |", "|---|---|---|---|---|"]
+            for t in b["tests"]:
+                L.append(f"| {t['a'].upper()} vs {t['b'].upper()} ({t['test']}) | {t['a_only']} | {t['b_only']} | "
+                         f"{t['p_value']:.2g} | {t['p_holm']:.2g} |")
+            L.append("")
+    checks = P.get("thrust_never_hurts", [])
+    if checks:
+        L += ["### Does thrust regulation hurt?", "",
+              "For every configuration above with both OW+TR and OW+AT: is TR significantly worse than AT? "
+              "One-sided exact McNemar test (H1: OW+TR's rate below OW+AT's) on the discordant trials, "
+              f"uncorrected (the stricter choice for a claim that TR never hurts), at {GOAL_SIGNIFICANCE:g}.", "",
+              "| configuration | OW+TR | OW+AT | TR only | AT only | one-sided p | TR significantly worse |",
+              "|---|---|---|---|---|---|---|"]
+        for c in checks:
+            b = P["blocks"][c["block"]]
+            L.append(f"| {c['block']} | {_pct(b['summaries']['ow+tr'])} | {_pct(b['summaries']['ow+at'])} | "
+                     f"{c['a_only']} | {c['b_only']} | {c['p_value']:.2g} | "
+                     f"{'**yes**' if c['p_value'] < GOAL_SIGNIFICANCE else 'no'} |")
+        L.append("")
+    env = P.get("envelope")
+    if env:
+        cells = {tuple(c["index"]): c for c in env["cells"]}
+        L += ["### Envelope: inclination x car speed x heading", "",
+              f"{env['method'].upper()} in `Scenario()` with each cell's `inclination_deg`, `speed` and `heading_deg` "
+              f"and nothing else changed, {env['trials']} paired trials per cell (the same seeds in every cell); "
+              "successes with the Wilson 95 % interval.", ""]
+        for h, heading in enumerate(env["headings"]):
+            L += [f"Heading {heading:g} deg:", "",
+                  "| inclination \\ speed | " + " | ".join(f"{v:g} m/s" for v in env["speeds"]) + " |",
+                  "|---" * (len(env["speeds"]) + 1) + "|"]
+            for i, incl in enumerate(env["inclinations"]):
+                row = [f"{cells[h, i, k]['successes']}/{cells[h, i, k]['trials']} "
+                       f"({100 * cells[h, i, k]['ci95'][0]:.0f}-{100 * cells[h, i, k]['ci95'][1]:.0f} %)"
+                       for k in range(len(env["speeds"]))]
+                L.append(f"| {incl:g} deg | " + " | ".join(row) + " |")
+            L.append("")
+    if env and figure:
+        L += [f"![envelope success maps]({figure})", ""]
+    L += ["## Goals (issue 12)", "", "| goal | configuration | measured | status |", "|---|---|---|---|"]
+    for g in P.get("goals", []):
+        L.append(f"| {g['goal']} | {g['plant']} | {g['measured']} | **{g['status']}** |")
+    L.append("")
+    return L
 
 
 def ablation_rows(rows: list[dict[str, Any]], base: dict[str, Any]) -> list[str]:
@@ -206,13 +366,16 @@ def render_markdown(R: Mapping[str, Any]) -> str:
     mach = R["machine"]
     L: list[str] = []
     add = L.append
-    add("# Reproduction of the paper's Section V (Tables I-II, Figs. plannercomp and ocpcomp)")
+    add("# Realistic flight (issue 12) and the paper's Section V (Tables I-II, Figs. plannercomp and ocpcomp)")
     add("")
     add("Generated by `scripts/reproduce_paper.py` from `results.json` (same directory). The simulation is "
-        "`lodwlib.sim` (see `docs/simulation.md`): the frozen default `Scenario()` (70 deg window at 1.2 m on a "
-        "car reaching 3 m/s, detection noise U(+-0.1) m, velocity fluctuation U(+-0.3)/U(+-0.1) m/s, 30 Hz), "
-        "identical for every method. Trial `i` has the same car, noise and wind for every method (seed "
-        f"{cfg['seed']}), so every difference is paired and tested with the exact McNemar test.")
+        "`lodwlib.sim` (see `docs/simulation.md`). The headline is realistic flight on the px4 plant, in "
+        "`Scenario()` (the realistic world: the car's speed error and bumps, a noisy and late state, late "
+        "detections, a compute delay). The sagittal and RotorPy parts that follow are the idealised "
+        "references: `Scenario.idealised()` (70 deg window at 1.2 m on a car reaching 3 m/s, detection noise "
+        "U(+-0.1) m, velocity fluctuation U(+-0.3)/U(+-0.1) m/s, 30 Hz; an exact, immediate state and "
+        "detections), identical for every method. Trial `i` has the same car, noise and wind for every method "
+        f"and every variant ({seed_text(cfg['seed'])}), so every difference is paired.")
     add("")
     if cfg["label"] != "full":
         add(f"**This is a `{cfg['label']}` run (reduced sizes); the numbers are not the study's.**")
@@ -222,12 +385,22 @@ def render_markdown(R: Mapping[str, Any]) -> str:
     add("```bash")
     add("pip install -e '.[rotorpy,plot]'            # or the test extra, which has both")
     add("python scripts/reproduce_paper.py           # full study (this document), --jobs 2 by default")
-    add("python scripts/reproduce_paper.py --quick   # reduced sizes, < 5 min on 2 cores, to a temp directory")
+    add("python scripts/reproduce_paper.py --quick   # reduced sizes, minutes on 2 cores, to a temp directory")
     add("python scripts/reproduce_paper.py --render-only   # rewrite results.md from results.json")
     add("python -m pytest tests/test_reproduce.py    # the CI smoke test (a few trials)")
     add("```")
     add("")
-    add(f"Sizes of this run: {cfg['trials']} paired trials per method on the sagittal plant "
+    if cfg.get("px4_trials") is not None:
+        envc = (len(cfg["envelope_inclinations"]) * len(cfg["envelope_speeds"]) * len(cfg["envelope_headings"]))
+        add(f"Sizes of the px4 part: {cfg['px4_trials']} paired trials per method at the paper's conditions "
+            f"({', '.join(cfg['px4_methods'])}) and in its ablations (hold: "
+            f"{', '.join(cfg['px4_hold_methods']) or '-'}; ruckig: {', '.join(cfg['px4_ruckig_methods']) or '-'}); "
+            f"headwind {cfg['px4_wind_trials'] or 'skipped'} "
+            f"({', '.join(cfg['px4_wind_methods'])}); 3.5 m/s into 60 deg {cfg['px4_fast_trials'] or 'skipped'} "
+            f"({', '.join(cfg['px4_fast_methods'])}); envelope {envc} cells x {cfg['envelope_trials']} trials "
+            f"({cfg['envelope_method']}).")
+        add("")
+    add(f"Sizes of the idealised references: {cfg['trials']} paired trials per method on the sagittal plant "
         f"({', '.join(cfg['methods'])}); maps {len(cfg['map_inclinations'])} inclinations x "
         f"{len(cfg['map_speeds'])} speeds x {cfg['map_trials']} trials per cell per method; RotorPy "
         f"{cfg['rotorpy_trials']} trials per method ({', '.join(cfg['rotorpy_methods'])}) at each wind "
@@ -250,6 +423,21 @@ def render_markdown(R: Mapping[str, Any]) -> str:
         add(f"Note: {note}.")
         add("")
 
+    if R.get("px4"):
+        L.extend(px4_section(R["px4"], R.get("figures", {}).get("envelope")))
+    elif R.get("px4_skipped"):
+        add(f"## Realistic flight, px4 plant\n\nSkipped ({R['px4_skipped']}).")
+        add("")
+
+    sc = R["scenario"]
+    add("## Idealised references: the paper's Section V")
+    add("")
+    add("The sections below fly `Scenario.idealised()` on the sagittal and RotorPy plants: the paper's car and an "
+        "exact, immediate flight controller, with the defaults of the realistic world otherwise (trajectory family "
+        f"`{sc['trajectory_family']}`, `past_contact = \"{sc['past_contact']}\"`, the attitude lead "
+        + ("derived from the plant" if sc.get("attitude_lead") is None else f"{sc['attitude_lead']:g} s")
+        + "). They are references for the method comparisons of the paper, not flight results.")
+    add("")
     add("## Table I: planner, OW vs TE (sagittal plant)")
     add("")
     add("OW is `ow+at`, TE is `te+at` (attitude tracking without thrust regulation in both, as in the paper's "
@@ -283,7 +471,7 @@ def render_markdown(R: Mapping[str, Any]) -> str:
     L.extend(impact_rows(sag))
     add("")
 
-    add("## Goals (issue 5)")
+    add("## Goals (issue 5, idealised references)")
     add("")
     add("| goal | plant | measured | status |")
     add("|---|---|---|---|")
@@ -338,11 +526,11 @@ def render_markdown(R: Mapping[str, Any]) -> str:
         L.extend(heading_section(R["headings"]))
 
     if R.get("rotorpy"):
-        add("## RotorPy plant (Tables I-II rows)")
+        add("## RotorPy plant (Tables I-II rows, idealised world)")
         add("")
         add("RotorPy's multirotor model (AscTec Hummingbird, 0.5 kg, rotor dynamics, aerodynamic drag, "
-            "`cmd_ctatt`), driven by the same controllers; `Scenario(wind=2.0)` is a 2 m/s mean headwind with "
-            "RotorPy gusts. Paper rows as above for reference (the paper used Gazebo).")
+            "`cmd_ctatt`), driven by the same controllers; `Scenario.idealised(wind=2.0)` is a 2 m/s mean "
+            "headwind with RotorPy gusts. Paper rows as above for reference (the paper used Gazebo).")
         add("")
         for w, block in R["rotorpy"].items():
             add(f"### RotorPy, wind {w} m/s")
@@ -406,7 +594,7 @@ def heading_section(H: Mapping[str, Any]) -> list[str]:
     first = next(iter(H.values()))
     L = ["## Heading check (success maps)", "",
          f"The frozen scenario ({first['inclination_deg']:g} deg, {first['speed']:g} m/s) with the car driving at "
-         "several headings (`dataclasses.replace(Scenario(), heading_deg=h)`, yaw of the direction of travel from "
+         "several headings (`Scenario.idealised(heading_deg=h)`, yaw of the direction of travel from "
          "+x; the maps and tables use 90 deg), the same trial seeds at every heading (paired). **Equal** means: "
          "each heading's success rate lies inside every other heading's Wilson 95 % interval. Cochran's Q "
          "(paired, chi-square with k - 1 degrees of freedom) is given beside it; p = 1 when no trial's outcome "
@@ -452,9 +640,13 @@ def render_caveats(R: Mapping[str, Any]) -> str:
     L: list[str] = ["## Caveats", ""]
     add = L.append
     tw = D.get("terminal_window")
+    hold = R.get("scenario", {}).get("past_contact", "hold") == "hold"
+    add("The caveats are about the idealised references (sagittal and RotorPy); the px4 part's open questions are "
+        "in `docs/simulation.md` (\"The realistic world\").")
+    add("")
     add("### What limits the numbers")
     add("")
-    if tw:
+    if tw and hold:
         add(f"1. **The terminal window along the surface normal is about 10 cm wide on the late side.** Eq. (1) ends "
             f"every plan at thrust `m g` and roll `phi_s`, where the relative acceleration along `Z_s` is "
             f"`g (1 - cos phi_s)` = {tw['normal_deceleration']:.2f} m/s^2 away from the surface (70 deg). In the "
@@ -462,7 +654,17 @@ def render_caveats(R: Mapping[str, Any]) -> str:
             "the plan ends, arriving at `v_n` = 1.25 m/s, touches only if `d` < "
             f"{100 * tw['touch_max_d']:.1f} cm and lands inside the box (`v_rn` <= -0.5 m/s) only if `d` < "
             f"{100 * tw['box_max_d']:.1f} cm (on the early side `v_rn` >= -2 m/s allows {100 * -tw['box_min_d']:.1f} "
-            "cm). The trials that miss this window are the `hit the ground` and `v_rn` failures in the tables.")
+            "cm), with the end thrust held past the plan's end (`past_contact = \"hold\"`).")
+    elif tw:
+        add(f"1. **The terminal window along the surface normal.** Eq. (1) ends every plan at thrust `m g` and roll "
+            f"`phi_s`, where the relative acceleration along `Z_s` is `g (1 - cos phi_s)` = "
+            f"{tw['normal_deceleration']:.2f} m/s^2 away from the surface (70 deg): held past the plan's end "
+            "(`past_contact = \"hold\"`, the behaviour before issue 12) it stops an approach at `v_n` = 1.25 m/s "
+            f"within {100 * tw['touch_max_d']:.1f} cm, so a surface later than that is never reached. These "
+            "references coast instead (`past_contact = \"coast\"`, `docs/controller.md`): past the plan's end "
+            "without a contact the thrust's normal component cancels gravity's and the disturbance estimate's, so a "
+            "late surface is still met at the planned normal speed, while gravity's tangential component keeps "
+            "acting. In the attitude stage there is no position feedback either way.")
     lg = D.get("logged_sagittal", {})
     if lg:
         rows = []
@@ -488,11 +690,12 @@ def render_caveats(R: Mapping[str, Any]) -> str:
         add("   |---|---|---|---|---|---|---|---|")
         L.extend("   " + r for r in rows)
         add("")
-        add("   The contact point is on average several cm outside the plane when the plan ends (a systematic "
-            "lag) with a spread of the same order as the window: the target (predicted 0.25 s ahead from "
-            "+-0.1 m detections of a car whose velocity jumps by up to +-0.3 m/s every 1/30 s) and the tracking "
-            "error both enter. The trials that never touched stopped short of the plane (closest approach in the "
-            "last column) after their plan had ended, then sank to the ground: see caveat 3.")
+        untouched = sum(s["untouched"] for s in lg.values())
+        reached = sum(s["reached_attitude_stage"] for s in lg.values())
+        add("   Where the contact point is when the plan ends depends on the target (predicted 0.25 s ahead from "
+            "+-0.1 m detections of a car whose velocity jumps by up to +-0.3 m/s every 1/30 s) and on the tracking "
+            f"error. Of the {reached} logged trials that reached the attitude stage, {untouched} never touched the "
+            "plane" + (" (closest approach in the last column): see caveat 3." if untouched else "."))
     nd = D.get("sagittal_no_drag")
     if nd and "summaries" in nd:
         s0 = nd["summaries"]
@@ -509,31 +712,38 @@ def render_caveats(R: Mapping[str, Any]) -> str:
                         else f"{m.upper()} {s0[m]['successes']}/{n}" for m in s0) + ". This is a diagnostic, "
             "not a result: the frozen plant keeps its drag.")
     add("")
-    add("3. **`hit the ground` means *never reached the surface*.** After the frozen plan ends, `run_trial` "
-        "stays in the attitude stage and keeps commanding the plan's final roll (`phi_s`) and its final thrust "
-        "`f_p = m g` (the trajectory is extrapolated past its end; TR adds no `f_o` once the plan has ended), so "
-        "a quadrotor that stopped short of "
-        "the plane sinks 1.2 m and the trial ends as `hit the ground`, ~0.6 s after the plan's end (the paper "
-        "commands a hover once a failure is detected). It is a failure either way, so the rates are unaffected, "
-        "but the reason hides the cause (a miss on the short side of the normal window), and `RMS p_ry`, "
-        "`RMSE v_ry/v_rz` only cover the trials that touched.")
+    ground = {m: v["failures_by_reason"].get("hit the ground", 0) for m, v in sag.items()}
+    add("3. **`hit the ground` means *never reached the surface*.** Without a sensed contact the attitude stage "
+        "lasts until `contact_grace` after the plan's end (past the end: "
+        + ("the plan's end thrust held, `past_contact = \"hold\"`" if hold
+           else "the coasting thrust, `past_contact = \"coast\"`")
+        + "); then the controller levels at hover thrust and a descending vehicle keeps its vertical speed "
+        "(arresting it is the flight stack's), so the trial ends as `hit the ground` (the paper commands a hover "
+        "once a failure is detected). It is a failure either way, so the rates are unaffected, but the reason "
+        "hides the cause, and `RMS p_ry`, `RMSE v_ry/v_rz` only cover the trials that touched. `hit the ground` "
+        "on the sagittal plant: " + ", ".join(f"{m.upper()} {k}" for m, k in ground.items()) + ".")
     te, ow = sag.get("te+at"), sag.get("ow+at")
     if te and ow:
         pt = R["paper"]["table_I_planner"]
+        te_tf, ow_tf = te["avg_min_tf"], ow["avg_min_tf"]
+        early = te_tf is not None and ow_tf is not None and te_tf - ow_tf >= 0.5 * (pt["TE"][2] - pt["OW"][2])
+        numbers = (f"The paper's TE solved its last trajectory {pt['TE'][2]:.2f} s / {pt['TE'][3]:.2f} m before "
+                   f"impact against OW's {pt['OW'][2]:.2f} s / {pt['OW'][3]:.2f} m. In this simulation TE's last "
+                   f"solve is at {fmt(te_tf)} s / {fmt(te['avg_min_dis'])} m and OW's at {fmt(ow_tf)} s / "
+                   f"{fmt(ow['avg_min_dis'])} m")
+        logged = (f" (logged trials: contact point {100 * lg['te+at']['d_plan_end']['mean']:.1f} cm outside the "
+                  f"plane when the plan ends for TE against {100 * lg['ow+at']['d_plan_end']['mean']:.1f} cm for OW)"
+                  if lg.get("te+at", {}).get("d_plan_end") and lg.get("ow+at", {}).get("d_plan_end") else "")
         add("")
-        add(f"4. **TE does not stop planning early here.** The paper's TE solved its last trajectory "
-            f"{pt['TE'][2]:.2f} s / {pt['TE'][3]:.2f} m before impact against OW's {pt['OW'][2]:.2f} s / "
-            f"{pt['OW'][3]:.2f} m. In this simulation TE's last solve is at {fmt(te['avg_min_tf'])} s / "
-            f"{fmt(te['avg_min_dis'])} m and OW's at {fmt(ow['avg_min_tf'])} s / {fmt(ow['avg_min_dis'])} m: "
-            "both planners keep solving until the last ~0.5 s, where the exact-duration tail of a ruckig "
-            "trajectory and `max_delay` stop FindTime for either planner (`docs/planner.md`). The planner mechanism "
-            "the paper "
-            "credits (OW keeps finding feasible trajectories closer to the target) is therefore not what "
-            "separates OW and TE here; their difference in success arises in the final approach and the "
-            "attitude stage" + (
-                f" (logged trials: contact point {100 * lg['te+at']['d_plan_end']['mean']:.1f} cm outside the plane "
-                f"when the plan ends for TE against {100 * lg['ow+at']['d_plan_end']['mean']:.1f} cm for OW)"
-                if lg.get("te+at", {}).get("d_plan_end") and lg.get("ow+at", {}).get("d_plan_end") else "") + ".")
+        if early:
+            add(f"4. **TE stops planning earlier than OW, as in the paper.** {numbers}: TE's last solve comes at "
+                "least half the paper's gap earlier than OW's (the mechanism the paper credits: OW keeps finding "
+                f"feasible trajectories closer to the target){logged}.")
+        else:
+            add(f"4. **TE does not stop planning early here.** {numbers}: TE's last solve is less than half the "
+                "paper's gap earlier than OW's. The planner mechanism the paper credits (OW keeps finding feasible "
+                "trajectories closer to the target) is therefore not what separates OW and TE here; their "
+                f"difference in success arises in the final approach and the attitude stage{logged}.")
     orc, owtr = sag.get("oracle"), sag.get("ow+tr")
     if orc and owtr:
         lgo, lgt = lg.get("oracle"), lg.get("ow+tr")
@@ -543,12 +753,11 @@ def render_caveats(R: Mapping[str, Any]) -> str:
                       f"{100 * lgo['d_plan_end']['std']:.1f} cm for the oracle against "
                       f"{100 * lgt['d_plan_end']['std']:.1f} cm with the Kalman filter.")
         add("")
-        add(f"5. **The oracle is not a strict information bound.** It is told the true *instantaneous* car "
-            "velocity, which includes the velocity offset drawn afresh every 1/30 s (std 0.17 m/s in Y), and "
-            "extrapolates it at constant velocity over the remaining T_f; the Kalman filter averages that "
-            "white offset out, and the car's nominal velocity would be a better prediction than either. By "
-            "construction the oracle is therefore not the best possible prediction (its effect was not isolated "
-            f"here).{spread} Oracle {100 * orc['success_rate']:.1f} % vs OW+TR {100 * owtr['success_rate']:.1f} % "
+        add(f"5. **The oracle is not a strict information bound.** It is told the car's true position and its "
+            "predictable velocity (the frame-to-frame jitter, white, left out) at the world's own time, and "
+            "extrapolates them at constant velocity over the remaining T_f (`lodwlib.sim.world.TruthEstimator`): "
+            "the best constant-velocity prediction the world allows, but blind to the car's acceleration over the "
+            f"horizon.{spread} Oracle {100 * orc['success_rate']:.1f} % vs OW+TR {100 * owtr['success_rate']:.1f} % "
             "(McNemar above).")
     rp = R.get("rotorpy", {})
     if rp:
@@ -590,22 +799,27 @@ def render_caveats(R: Mapping[str, Any]) -> str:
     if sens:
         ss = sens["summaries"]
         add("")
-        add("7. **Sensitivity to a control timing choice.** `attitude_lead` (0.07 s, the attitude loop's ramp lag "
-            "`kd/kp`, identical for all methods) was introduced after a 40-trial look at the results "
-            "(`docs/simulation.md`). With `Scenario(attitude_lead=0)` for every method ("
+        lead = R.get("scenario", {}).get("attitude_lead")
+        add("7. **Sensitivity to a control timing choice.** `attitude_lead` (identical for all methods; "
+            + ("by default derived from the plant's measured attitude delay, `lodwlib.sim.trial.plant_attitude_lag`"
+               if lead is None else f"{lead:g} s here")
+            + ") was introduced after a 40-trial look at the results "
+            "(`docs/simulation.md`). With `Scenario.idealised(attitude_lead=0)` for every method ("
             f"{next(iter(ss.values()))['trials']} trials each): "
             + ", ".join(f"{m.upper()} {100 * s['success_rate']:.1f} %" for m, s in ss.items())
-            + " (frozen: " + ", ".join(f"{m.upper()} {100 * sag[m]['success_rate']:.1f} %" for m in ss if m in sag)
-            + "). The ranking of the methods depends on how the attitude stage is executed; the tables use "
-            "the frozen value.")
+            + " (default lead: " + ", ".join(f"{m.upper()} {100 * sag[m]['success_rate']:.1f} %" for m in ss
+                                             if m in sag)
+            + "). The tables use the default lead.")
     if "maps" in R:
         add("")
         w30 = terminal_window(math.radians(30.0), 1.25, *SUCCESS_BOX["v_rn"])
+        window = (f", touch window with the end thrust held {100 * w30['touch_max_d']:.0f} cm" if hold else "",
+                  f" and {100 * tw['touch_max_d']:.0f} cm" if hold else "")
         add("8. **Maps.** The library covers inclinations 0-90 deg and heights 0.5-2.0 m, so every cell of the "
             "maps (height 1.2 m) is inside it. At lower inclinations eq. (1)'s terminal state (roll `phi_s`, "
-            f"thrust `m g`) decelerates less along the normal ({w30['normal_deceleration']:.2f} m/s^2 at 30 deg, "
-            f"touch window {100 * w30['touch_max_d']:.0f} cm, against {tw['normal_deceleration']:.2f} m/s^2 and "
-            f"{100 * tw['touch_max_d']:.0f} cm at 70 deg) and the terminal attitude is closer to hover. The start rule "
+            f"thrust `m g`) decelerates less along the normal ({w30['normal_deceleration']:.2f} m/s^2 at 30 deg"
+            f"{window[0]}, against {tw['normal_deceleration']:.2f} m/s^2{window[1]} at 70 deg) and the terminal "
+            "attitude is closer to hover. The start rule "
             "(manoeuvre at 80 % of the nominal speed, at once below 0.5 m/s) and the 10 m start distance are the "
             "frozen scenario's in every cell." + low_incl_text(R["maps"]))
     tt, ta = sag.get("te+tr"), sag.get("te+at")
@@ -620,17 +834,21 @@ def render_caveats(R: Mapping[str, Any]) -> str:
     add("### What the simulation does not model")
     add("")
     add("* The paper's hardware framework: the master hexacopter, camera detection and its field of view, "
-        "RTK, WiFi latency; detection is the true position plus uniform noise at 30 Hz, without delay or dropouts.")
+        "RTK, WiFi latency; detection is the true position plus uniform noise, without dropouts (in the idealised "
+        "references at the control rate and without delay; in the realistic world late by "
+        "`Scenario.detection_latency`).")
     add("* Contact dynamics and the gripper: success is the paper's impact box, evaluated at the first crossing "
         "of the (infinite) surface plane by the contact point; `missed the surface` is a crossing beyond +-0.15 m.")
     add("* Motion out of the sagittal plane on the sagittal plant (x, pitch, yaw); the car's pitch/roll and any "
         "change of the surface attitude; ground effect and the car's wake (the sagittal `--wind` is an "
         "equivalent drag disturbance).")
     add("* Gazebo's multirotor model, which the paper used: the sagittal plant (1 kg, thrust-to-weight 2.5, "
-        "20 ms motor lag, PD attitude loop) and RotorPy's Hummingbird (0.5 kg, thrust-to-weight 10) are "
-        "stand-ins, so absolute rates are not comparable with the paper's 10-trial numbers; the paired "
-        "comparisons between methods are the point.")
-    add("* Onboard compute: planning is deterministic without a time budget (`PlannerSettings(time_budget=None)`).")
+        "20 ms motor lag, PD attitude loop), RotorPy's Hummingbird (0.5 kg, thrust-to-weight 10) and the px4 plant "
+        "(PX4's attitude and rate loops on RotorPy's rotor model, `docs/px4-plant.md`) are stand-ins, so absolute "
+        "rates are not comparable with the paper's 10-trial numbers; the paired comparisons between methods are "
+        "the point.")
+    add("* Onboard compute: planning is deterministic without a time budget (`PlannerSettings(time_budget=None)`); "
+        "the realistic world delays every setpoint by `Scenario.compute_delay`, the idealised references not.")
     return "\n".join(L)
 
 
@@ -640,16 +858,27 @@ def _variants(n: int) -> str:
 
 
 def refresh_goals(R: dict[str, Any]) -> dict[str, Any]:
-    """Store the goals (issue 5), evaluated from the stored summaries, in ``R`` (sagittal and every RotorPy wind)."""
+    """Store the goals, evaluated from the stored summaries and tests, in ``R``.
+
+    Issue 5's in ``R["goals"]`` (sagittal) and in every RotorPy wind's block; issue 12's checklist
+    in ``R["px4"]["goals"]`` (every px4 block's goals, then "TR never significantly worse than AT").
+    """
     R["goals"] = evaluate_goals(R["sagittal"], R["sagittal_mcnemar"], "sagittal")
     for block in R.get("rotorpy", {}).values():
         block["goals"] = evaluate_goals(block["summaries"], block["mcnemar"], f"rotorpy, wind {block['wind']:g} m/s")
+    P = R.get("px4")
+    if P:
+        P["goals"] = [g for key, b in P["blocks"].items() for g in evaluate_goals(b["summaries"], b["tests"], "px4",
+                                                                                   key)]
+        P["goals"].append(_thrust_goal(P["thrust_never_hurts"]))
     return R
 
 
 def tables_text(markdown: str) -> str:
-    """The tables and goals of a rendered results.md (from Table I up to the figures)."""
-    i, j = markdown.find("## Table I"), markdown.find("## Figures")
+    """The tables and goals of a rendered results.md (from the px4 part, else Table I, up to the figures)."""
+    i = markdown.find("## Realistic flight")
+    i = i if i >= 0 else markdown.find("## Table I")
+    j = markdown.find("## Figures")
     return markdown[i:j] if 0 <= i < j else markdown
 
 
