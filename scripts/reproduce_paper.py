@@ -1,9 +1,13 @@
-"""Reproduce the paper's Section V comparisons in the closed-loop simulation (issue 5).
+"""The study in one command: realistic flight on the px4 plant (issue 12) and the paper's Section V (issue 5).
+
+The px4 part flies the realistic world (``Scenario()``); the sagittal and RotorPy parts are the
+idealised references (``Scenario.idealised()``).  The full study runs on fresh seeds (10^6, never
+tuned on) in about 75 minutes on 2 cores.
 
 Usage::
 
     python scripts/reproduce_paper.py                  # full study -> docs/results.{md,json}, docs/figures/
-    python scripts/reproduce_paper.py --quick          # tens of trials, < 5 min -> $TMPDIR/lodw-reproduce-quick
+    python scripts/reproduce_paper.py --quick          # a few trials per part, minutes -> $TMPDIR/lodw-reproduce-quick
     python scripts/reproduce_paper.py --smoke --out D  # a few trials
     python scripts/reproduce_paper.py --backend dask --scheduler tcp://HOST:8786   # on a dask cluster
     python scripts/reproduce_paper.py --render-only    # rewrite results.md (and figures) from results.json
@@ -41,28 +45,35 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_JSON = os.path.join(ROOT, "docs", "paper-results.json")
 #: Options that override a preset's size (>= 1 for trials and jobs, >= 0 otherwise: 0 skips the part).
 SIZE_OPTIONS = ("trials", "map_trials", "heading_trials", "rotorpy_trials", "sensitivity_trials", "diag_trials",
-                "plant_diag_trials", "rotorpy_diag_trials", "jobs")
+                "plant_diag_trials", "rotorpy_diag_trials", "px4_trials", "px4_wind_trials", "px4_fast_trials",
+                "envelope_trials", "jobs")
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--quick", action="store_true", help="reduced sizes (tens of trials), < 5 min on 2 cores")
+    g.add_argument("--quick", action="store_true", help="reduced sizes (a few trials per part), minutes on 2 cores")
     g.add_argument("--smoke", action="store_true", help="a few trials (CI smoke size), jobs 1")
-    p.add_argument("--trials", type=int, help="paired trials per method, sagittal Tables I-II (full: 500)")
-    p.add_argument("--map-trials", type=int, help="trials per map cell per method (full: 30; 0 skips the maps)")
+    p.add_argument("--px4-trials", type=int,
+                   help="px4 plant, paper's conditions and its ablations: trials per method (full: 100; 0 skips)")
+    p.add_argument("--px4-wind-trials", type=int, help="px4 plant, 2 m/s headwind: trials per method (full: 60)")
+    p.add_argument("--px4-fast-trials", type=int, help="px4 plant, 3.5 m/s into 60 deg: trials per method (full: 100)")
+    p.add_argument("--envelope-trials", type=int, help="px4 plant, envelope: trials per cell (full: 8; 0 skips)")
+    p.add_argument("--trials", type=int, help="paired trials per method, sagittal Tables I-II (full: 200)")
+    p.add_argument("--map-trials", type=int, help="trials per map cell per method (full: 10; 0 skips the maps)")
     p.add_argument("--map-step", type=int, help="inclination step of the maps, deg (full: 10, from 30 to 90)")
-    p.add_argument("--heading-trials", type=int, help="heading check: trials per heading and method (full: 100)")
-    p.add_argument("--rotorpy-trials", type=int, help="RotorPy trials per method and wind (full: 100; 0 skips)")
-    p.add_argument("--sensitivity-trials", type=int, help="attitude_lead=0 trials per method (full: 200; 0 skips)")
-    p.add_argument("--diag-trials", type=int, help="logged diagnostic trials per method (full: 60; 0 skips)")
-    p.add_argument("--plant-diag-trials", type=int, help="sagittal no-drag diagnostic trials (full: 200; 0 skips)")
-    p.add_argument("--rotorpy-diag-trials", type=int, help="RotorPy diagnostic trials (full: 40; 0 skips)")
+    p.add_argument("--heading-trials", type=int, help="heading check: trials per heading and method (full: 30)")
+    p.add_argument("--rotorpy-trials", type=int, help="RotorPy trials per method and wind (full: 30; 0 skips)")
+    p.add_argument("--sensitivity-trials", type=int, help="attitude_lead=0 trials per method (full: 100; 0 skips)")
+    p.add_argument("--diag-trials", type=int, help="logged diagnostic trials per method (full: 20; 0 skips)")
+    p.add_argument("--plant-diag-trials", type=int, help="sagittal no-drag diagnostic trials (full: 60; 0 skips)")
+    p.add_argument("--rotorpy-diag-trials", type=int, help="RotorPy diagnostic trials (full: 10; 0 skips)")
     p.add_argument("--jobs", type=int, help="worker processes (default 2; smoke 1), or LocalCluster workers (dask)")
     p.add_argument("--backend", choices=BACKENDS, default="loky",
                    help="loky: processes on this machine; dask: a dask.distributed cluster (default loky)")
     p.add_argument("--scheduler", help="dask scheduler address (default with --backend dask: one LocalCluster)")
-    p.add_argument("--seed", type=int, default=0, help="study seed (trial i is paired across methods)")
+    p.add_argument("--seed", type=int, help="study seed (trial i is paired across methods; default 1000000: "
+                                            "fresh, never tuned on; below 1000: development seeds)")
     p.add_argument("--out", help="output directory (default: docs for the full study, "
                                  "$TMPDIR/lodw-reproduce-<quick|smoke> otherwise)")
     p.add_argument("--render-only", action="store_true", help="rewrite OUT/results.md from OUT/results.json")
@@ -73,14 +84,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 def config_from_args(a: argparse.Namespace) -> StudyConfig:
     """The preset of ``--quick`` / ``--smoke`` (else the full study) with the size options applied."""
-    changes: dict[str, Any] = {n: getattr(a, n) for n in SIZE_OPTIONS if getattr(a, n) is not None}
+    changes: dict[str, Any] = {n: getattr(a, n) for n in SIZE_OPTIONS + ("seed",) if getattr(a, n) is not None}
     changes.update(backend=a.backend, scheduler=a.scheduler)
     if a.map_step is not None:
         if a.map_step < 1:
             raise SystemExit("--map-step must be >= 1")
         changes["map_inclinations"] = tuple(range(30, 91, a.map_step))
     try:
-        return StudyConfig.preset("quick" if a.quick else "smoke" if a.smoke else "full", seed=a.seed, **changes)
+        return StudyConfig.preset("quick" if a.quick else "smoke" if a.smoke else "full", **changes)
     except InvalidInputError as exc:
         raise SystemExit(f"invalid option: {exc}") from exc
 
