@@ -16,22 +16,29 @@ import pytest
 from scipy.stats import chi2
 
 from lodwlib.errors import InvalidInputError
-from lodwlib.sim import METHODS, mcnemar, wilson_interval
+from lodwlib.sim import METHODS, Scenario, mcnemar, outcomes, run_trials, wilson_interval
+from lodwlib.sim.stats import holm, noninferiority
 from lodwlib.sim.study import (
     ABLATIONS,
     HEADINGS,
+    MARGIN,
     PAIRS,
+    PX4_BLOCKS,
     StudyConfig,
     cochran_q,
     draw_figures,
+    holm_family,
     read_results,
     render_markdown,
+    run_envelope,
     run_study,
+    seed_kind,
+    tables_text,
     wilson_consistent,
     write_results,
 )
-from lodwlib.sim.study.report import ablation_rows
-from lodwlib.sim.study.runner import TABLE_METHODS, run_ablations
+from lodwlib.sim.study.report import ablation_rows, seed_text
+from lodwlib.sim.study.runner import TABLE_METHODS, px4_plant_factory, rotorpy_available, run_ablations
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, "scripts", "reproduce_paper.py")
@@ -54,8 +61,8 @@ def test_outputs_exist(smoke_run) -> None:
     _, out = smoke_run
     for name in ("results.md", "results.json"):
         assert (out / name).stat().st_size > 0
-    for fig in ("plannercomp_a_durations.png", "plannercomp_b_min_tf_dis.png", "ocpcomp_trial.png",
-                "success_maps.png"):
+    figs = ["plannercomp_a_durations.png", "plannercomp_b_min_tf_dis.png", "ocpcomp_trial.png", "success_maps.png"]
+    for fig in figs + (["envelope.png"] if rotorpy_available() else []):
         data = (out / "figures" / fig).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n", fig
 
@@ -91,7 +98,8 @@ def test_maps_and_figures_are_linked(smoke_run) -> None:
     assert mp["inclinations"] == [50, 70] and mp["speeds"] == [0, 3] and mp["trials_per_cell"] == 1
     for m in ("ow+tr", "te+at"):
         assert len(mp[m]["rate"]) == 2 and all(len(row) == 2 for row in mp[m]["rate"])
-    assert set(R["figures"]) == {"plannercomp_a", "plannercomp_b", "ocpcomp", "maps"}
+    assert set(R["figures"]) == {"plannercomp_a", "plannercomp_b", "ocpcomp", "maps"} | (
+        {"envelope"} if rotorpy_available() else set())
     for rel in R["figures"].values():
         assert f"]({rel})" in md
 
@@ -141,6 +149,109 @@ def test_render_only_reproduces_the_markdown(smoke_run) -> None:
     spec.loader.exec_module(mod)
     assert mod.main(["--render-only", "--out", str(out)]) == 0
     assert (out / "results.md").read_text() == before
+
+
+def test_worlds_and_seed_of_the_parts(smoke_run) -> None:
+    """The idealised references fly Scenario.idealised(), the px4 part Scenario(); the seed is stated by its kind."""
+    R, out = smoke_run
+    md = (out / "results.md").read_text()
+    assert R["scenario"] == Scenario.idealised().to_dict()
+    assert R["config"]["seed"] == 1_000_000 and seed_kind(R["config"]["seed"]) == "fresh"
+    assert "fresh (seeds >= 10^6, never tuned on)" in md and "tuned on)" not in md.replace("never tuned on)", "")
+    assert "development (seed < 1000, tuned on)" in seed_text(0) and seed_kind(999) == "development"
+    assert seed_kind(1000) == "other" and "neither" in seed_text(5000)
+    if rotorpy_available():
+        assert R["px4"]["scenario"] == Scenario().to_dict()
+        assert md.index("## Realistic flight, px4 plant") < md.index("## Idealised references") < md.index(
+            "## Table I")
+        assert tables_text(md).startswith("## Realistic flight")
+
+
+@pytest.mark.skipif(not rotorpy_available(), reason="the px4 plant needs rotorpy")
+def test_px4_tables_tests_and_goals(smoke_run) -> None:
+    """Every px4 block's methods are in the markdown; its tests are the Holm family of the stored outcomes,
+    recomputed here from noninferiority/mcnemar and holm(); the TR-vs-AT check and the goals follow the data."""
+    R, out = smoke_run
+    md = (out / "results.md").read_text()
+    P, cfg = R["px4"], StudyConfig.preset("smoke")
+    ran = [key for key, _, _, mf, tf in PX4_BLOCKS if getattr(cfg, mf) and getattr(cfg, tf) > 0]
+    assert list(P["blocks"]) == ran == ["headline", "ruckig"]
+    section = md.split("## Realistic flight, px4 plant")[1].split("## Idealised references")[0]
+    for key, title, changes, mf, tf in PX4_BLOCKS:
+        if key not in P["blocks"]:
+            continue
+        b = P["blocks"][key]
+        assert b["methods"] == list(getattr(cfg, mf)) and b["changes"] == changes
+        assert b["scenario"] == Scenario(**changes).to_dict()
+        assert f"### {title[0].upper() + title[1:]}" in section
+        for m in b["methods"]:
+            s = b["summaries"][m]
+            assert s["trials"] == getattr(cfg, tf) == len(b["outcomes"][m]) and s["successes"] == sum(b["outcomes"][m])
+            assert f"| {m.upper()} | {s['successes']}/{s['trials']} = " in section
+        o = b["outcomes"]
+        raw = []
+        for a, c, kind in (("ow+tr", "ow+at", "noninferiority"), ("ow+tr", "te+at", "mcnemar"),
+                           ("ow+tr", "ow+tr-paper", "mcnemar"), ("ow+at+d", "ow+at", "mcnemar")):
+            if a in o and c in o:
+                raw.append((a, c, noninferiority(o[a], o[c], MARGIN) if kind == "noninferiority"
+                            else mcnemar(o[a], o[c])))
+        assert [(t["a"], t["b"]) for t in b["tests"]] == [(a, c) for a, c, _ in raw]
+        assert [t["p_value"] for t in b["tests"]] == [r["p_value"] for _, _, r in raw]
+        assert [t["p_holm"] for t in b["tests"]] == holm([r["p_value"] for _, _, r in raw])
+        assert b["tests"] == holm_family(o)
+    assert [c["block"] for c in P["thrust_never_hurts"]] == ["headline"]
+    for c in P["thrust_never_hurts"]:
+        o = P["blocks"][c["block"]]["outcomes"]
+        assert c == {"block": c["block"], "a": "ow+tr", "b": "ow+at", **mcnemar(o["ow+tr"], o["ow+at"], "less")}
+    head = P["blocks"]["headline"]["summaries"]["ow+tr"]
+    goals = P["goals"]
+    assert {g["status"] for g in goals} <= {"met", "missed"} and len(goals) == 4
+    assert goals[0]["status"] == ("met" if head["success_rate"] >= 0.90 else "missed")
+    assert "## Goals (issue 12)" in section and all(f"| {g['goal']} |" in section for g in goals)
+
+
+@pytest.mark.skipif(not rotorpy_available(), reason="the px4 plant needs rotorpy")
+def test_px4_trials_and_envelope_are_run_trials(smoke_run) -> None:
+    """The headline's OW+TR and one envelope cell are run_trials called directly (Scenario(), the px4 plant)."""
+    R, out = smoke_run
+    P = R["px4"]
+    direct = run_trials("ow+tr", Scenario(), trials=1, seed=R["config"]["seed"], plant=px4_plant_factory())
+    assert outcomes(direct) == P["blocks"]["headline"]["outcomes"]["ow+tr"]
+    env = P["envelope"]
+    assert [tuple(c["index"]) for c in env["cells"]] == [(0, 0, 0), (0, 1, 0)]
+    cell = env["cells"][1]
+    sc = Scenario(inclination_deg=cell["inclination_deg"], speed=cell["speed"], heading_deg=cell["heading_deg"])
+    direct = run_trials("ow+tr", sc, trials=1, seed=R["config"]["seed"], plant=px4_plant_factory())
+    assert cell["successes"] == sum(outcomes(direct)) and cell["trials"] == 1
+    md = (out / "results.md").read_text()
+    assert f"| {cell['inclination_deg']:g} deg | {cell['successes']}/1 (" in md
+
+
+def test_run_envelope_cells_against_run_trials() -> None:
+    """run_envelope's cells, heading-major, are run_trials of the cell's scenario (sagittal plant, the same seeds)."""
+    base = Scenario.idealised()
+    env = run_envelope("te+at", base, [50.0, 70.0], [1.0, 3.0], [90.0, 0.0], 1, 7, "sagittal")
+    assert [c["index"] for c in env["cells"]] == [[h, i, s] for h in range(2) for i in range(2) for s in range(2)]
+    for c in env["cells"]:
+        h, i, s = c["index"]
+        assert (c["heading_deg"], c["inclination_deg"], c["speed"]) == ([90.0, 0.0][h], [50.0, 70.0][i], [1.0, 3.0][s])
+        sc = base.replace(inclination_deg=c["inclination_deg"], speed=c["speed"], heading_deg=c["heading_deg"])
+        assert c["successes"] == sum(outcomes(run_trials("te+at", sc, trials=1, seed=7, plant="sagittal")))
+
+
+def test_holm_family_is_holm_over_the_tests_that_ran() -> None:
+    rng = np.random.default_rng(21)
+    for _ in range(20):
+        o = {m: list(rng.random(30) < rng.uniform(0.3, 0.9)) for m in ("ow+tr", "ow+at", "te+at", "ow+at+d")}
+        rows = holm_family(o)
+        assert [(r["a"], r["b"], r["kind"]) for r in rows] == [
+            ("ow+tr", "ow+at", "noninferiority"), ("ow+tr", "te+at", "mcnemar"), ("ow+at+d", "ow+at", "mcnemar")]
+        raw = [noninferiority(o["ow+tr"], o["ow+at"], MARGIN)["p_value"], mcnemar(o["ow+tr"], o["te+at"])["p_value"],
+               mcnemar(o["ow+at+d"], o["ow+at"])["p_value"]]
+        assert [r["p_value"] for r in rows] == raw and [r["p_holm"] for r in rows] == holm(raw)
+    assert holm_family({"ow+tr": [True]}) == []
+    with pytest.raises(ValueError, match="kind"):
+        holm_family({"a": [True], "b": [False]}, tests=(("a", "b", "ttest"),))
 
 
 def test_cochran_q_two_samples_is_mcnemar_chi_square() -> None:
@@ -206,6 +317,22 @@ def test_config_presets_and_validation() -> None:
         StudyConfig(heading_methods=("ow+xx",))
     with pytest.raises(InvalidInputError, match="headings"):
         StudyConfig(headings=(90.0, 90.0))
+    full = StudyConfig()
+    assert full.seed == 1_000_000 and (full.px4_trials, full.px4_wind_trials, full.px4_fast_trials) == (100, 60, 100)
+    assert full.envelope_trials == 8 and len(full.envelope_inclinations) * len(full.envelope_speeds) * len(
+        full.envelope_headings) == 24
+    assert StudyConfig(px4_methods=["ow+tr"]).px4_methods == ("ow+tr",)
+    assert StudyConfig(envelope_speeds=[1, 2]).envelope_speeds == (1.0, 2.0)
+    bad_values = {"px4_trials": -1, "px4_wind_trials": 1.5, "px4_fast_trials": True, "envelope_trials": -2,
+                  "px4_methods": ("ow+tr", "xx"), "px4_hold_methods": "ow+tr", "px4_ruckig_methods": ("te",),
+                  "px4_wind_methods": ("zz",), "px4_fast_methods": (1,), "envelope_method": "ow",
+                  "envelope_speeds": (), "envelope_headings": ("a",), "envelope_inclinations": (95.0,)}
+    for field, value in bad_values.items():
+        with pytest.raises(InvalidInputError, match=field):
+            StudyConfig(**{field: value})
+    with pytest.raises(InvalidInputError, match="envelope_inclinations"):
+        StudyConfig(envelope_inclinations=(float("nan"),))
+    assert StudyConfig(envelope_trials=0, envelope_speeds=()).envelope_speeds == ()
 
 
 def test_the_study_is_not_imported_with_the_library() -> None:
