@@ -215,7 +215,7 @@ class StudyConfig:
     """
 
     label: str = "full"
-    trials: int = 200
+    trials: int = 150
     seed: int = FRESH_SEED
     jobs: int = 2
     backend: str = "loky"
@@ -228,7 +228,7 @@ class StudyConfig:
     heading_trials: int = 30
     headings: tuple = HEADINGS
     heading_methods: tuple = MAP_METHODS
-    rotorpy_trials: int = 30
+    rotorpy_trials: int = 25
     rotorpy_methods: tuple = ("ow+tr", "ow+at", "te+at", "oracle")
     rotorpy_winds: tuple = (0.0, 2.0)
     sensitivity_trials: int = 100
@@ -299,7 +299,8 @@ class StudyConfig:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
 
-#: Field changes of the presets (``"full"`` is the dataclass default).
+#: Field changes of the presets (``"full"`` is the dataclass default: about 75 minutes on 2 cores, most
+#: of it the px4 part, so the idealised references are smaller than in the study's first runs).
 PRESETS: dict[str, dict[str, Any]] = {
     "full": {},
     "quick": dict(label="quick", trials=40, map_trials=3, map_inclinations=(30, 50, 70, 90),
