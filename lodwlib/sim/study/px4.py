@@ -17,6 +17,7 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from ...errors import InvalidInputError
 from .. import Scenario, TrialResult, outcomes, run_trials, summarize
 from ..stats import holm, mcnemar, noninferiority
 
@@ -109,7 +110,7 @@ def holm_family(outs: Mapping[str, Sequence[bool]], tests: Sequence[tuple[str, s
     rows = []
     for a, b, kind in tests:
         if kind not in TEST_KINDS:
-            raise ValueError(f"test kind must be one of {list(TEST_KINDS)}, got {kind!r}")
+            raise InvalidInputError(f"test kind must be one of {list(TEST_KINDS)}, got {kind!r}")
         if a not in outs or b not in outs:
             continue
         if kind == "noninferiority":

@@ -434,7 +434,8 @@ def render_markdown(R: Mapping[str, Any]) -> str:
     add("")
     add("The sections below fly `Scenario.idealised()` on the sagittal and RotorPy plants: the paper's car and an "
         "exact, immediate flight controller, with the defaults of the realistic world otherwise (trajectory family "
-        f"`{sc['trajectory_family']}`, `past_contact = \"{sc['past_contact']}\"`, the attitude lead "
+        f"`{sc.get('trajectory_family', 'not recorded')}`, `past_contact = "
+        f"\"{sc.get('past_contact', 'not recorded')}\"`, the attitude lead "
         + ("derived from the plant" if sc.get("attitude_lead") is None else f"{sc['attitude_lead']:g} s")
         + "). They are references for the method comparisons of the paper, not flight results.")
     add("")
