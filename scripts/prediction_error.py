@@ -1,0 +1,144 @@
+"""How wrong the surface prediction is when the attitude stage starts, and which part of it the estimator owns.
+
+The attitude stage (the last ``T_eps`` of the approach) flies a frozen plan whose end is the perching
+state at the surface *predicted* at the stage's entry for the plan's end time ``T_F``.  This script
+runs trials (the realistic world, the px4 plant by default) with a recorder around the method's
+controller and, at the entry cycle of each trial, splits the error of that prediction of the
+contact point at ``T_F`` into three parts, each along the surface normal ``n`` (late/early) and
+the tangent ``Y_s`` (high/low), in metres::
+
+    total = (p_hat - p) + (v_hat - v) H + (p + v H - p(T_F))
+            position      velocity x H     the car's own deviation from constant velocity
+
+with ``p_hat, v_hat`` the estimator's state at the world's time of the entry cycle, ``p, v`` the
+car's true position and predictable velocity (the frame-to-frame jitter left out) then, ``H``
+the horizon to ``T_F`` and ``p(T_F)`` the true contact point (extrapolated with the last
+predictable velocity when the trial ended before ``T_F``).  The last part is what a perfect
+estimator (the ``oracle``) still gets wrong; the first two are the estimator's.  Positive along
+``n``: the surface is further than predicted (a late contact).  Prints the standard deviation and
+mean of each part over all trials and the mean magnitude over the failures::
+
+    python scripts/prediction_error.py --trials 48 --seed 0 [--method ow+tr] [--config FILE.toml] [--json F]
+
+Tune on seeds below 1000, report on fresh ones (``--seed 1000000``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from lodwlib import _parallel
+from lodwlib.controller import Stage
+from lodwlib.sim import Scenario, cached_library, make_controller, run_trial
+from lodwlib.sim.simconfig import SimConfig, load_sim_config
+
+#: The parts of the error, in the order printed.
+PARTS = ("position", "velocity x H", "car vs constant velocity", "total")
+
+
+class Recorder:
+    """The method's controller, unchanged, with the entry cycle's prediction and the car's true path recorded."""
+
+    def __init__(self, inner: Any, world: Any) -> None:
+        self.inner, self.world = inner, world
+        self.entry: dict[str, Any] | None = None
+        self.path: list[tuple[float, np.ndarray, np.ndarray]] = []  # (world time, position, predictable velocity)
+
+    @property
+    def estimator(self) -> Any:
+        return self.inner.estimator
+
+    def engage(self, t: float) -> None:
+        self.inner.engage(t)
+
+    def update(self, t: float, *args: Any, **kwargs: Any) -> Any:
+        sp = self.inner.update(t, *args, **kwargs)
+        w = self.world
+        self.path.append((w.time, w.position.copy(), w.predictable_velocity.copy()))
+        if self.entry is None and sp.stage == Stage.ATTITUDE and sp.plan is not None and sp.plan.trajectory is not None:
+            p_hat, v_hat = self.inner.estimator.predict(w.time).state_at(w.time)
+            self.entry = {"world_time": w.time, "end_time": sp.plan.trajectory.end_time, "p_hat": p_hat,
+                          "v_hat": v_hat, "normal": w.normal.copy(), "tangent": w.tangent.copy()}
+        return sp
+
+
+def truth_at(path: list[tuple[float, np.ndarray, np.ndarray]], t: float) -> np.ndarray:
+    """The car's true position (m) at ``t``: interpolated on the recorded path, extrapolated past its end."""
+    times = np.array([r[0] for r in path])
+    if t >= times[-1]:
+        return path[-1][1] + path[-1][2] * (t - times[-1])
+    pos = np.array([r[1] for r in path])
+    return np.array([np.interp(t, times, pos[:, a]) for a in range(3)])
+
+
+def one_trial(method: str, scenario: Scenario, seed: int, index: int, plant: Any) -> dict[str, Any]:
+    box: dict[str, Recorder] = {}
+
+    def factory(sc: Scenario, library: Any, quad: Any, world: Any) -> Recorder:
+        box["r"] = Recorder(make_controller(method, sc, library, quad, world), world)
+        return box["r"]
+
+    res = run_trial(method, scenario, seed, index, cached_library(None), plant=plant, controller=factory)
+    rec = box["r"]
+    out: dict[str, Any] = {"index": index, "success": res.success, "reason": res.reason}
+    e = rec.entry
+    if e is None:
+        return out
+    k = next(i for i, r in enumerate(rec.path) if r[0] == e["world_time"])
+    _, p, v = rec.path[k]
+    H = e["end_time"] - e["world_time"]
+    parts = (e["p_hat"] - p, (e["v_hat"] - v) * H, p + v * H - truth_at(rec.path, e["end_time"]))
+    vectors = (*parts, sum(parts))
+    out["horizon"] = H
+    out["normal"] = [float(x @ e["normal"]) for x in vectors]
+    out["tangent"] = [float(x @ e["tangent"]) for x in vectors]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=48)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--method", default="ow+tr")
+    ap.add_argument("--plant", default="px4", choices=("sagittal", "rotorpy", "px4"))
+    ap.add_argument("--config", default=None, help="a lodw sim --config TOML file (scenario and plant)")
+    ap.add_argument("--backend", default="loky", choices=_parallel.BACKENDS)
+    ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--json", dest="json_out", default=None)
+    args = ap.parse_args(argv)
+    cfg = load_sim_config(args.config) if args.config else SimConfig(Scenario())
+    plant = cfg.px4_factory() if args.plant == "px4" else args.plant
+    t0 = time.perf_counter()
+    tasks = [(args.method, cfg.scenario, args.seed, i, plant) for i in range(args.trials)]
+    rows = sorted(_parallel.parallel_map(one_trial, tasks, jobs=args.jobs, backend=args.backend,
+                                         scheduler=args.scheduler), key=lambda r: r["index"])
+    wall = time.perf_counter() - t0
+    got = [r for r in rows if "normal" in r]
+    kind = "development" if args.seed < 1000 else "fresh (reported)"
+    print(f"## {args.method}, {args.plant} plant, {args.trials} trials, seed {args.seed} ({kind}); "
+          f"{len(got)} reached the attitude stage, {sum(r['success'] for r in got)} of them succeeded; "
+          f"mean horizon {np.mean([r['horizon'] for r in got]):.3f} s; wall {wall:.0f} s\n")
+    print("| part | along | std (m) | mean (m) | mean magnitude, failures (m) |")
+    print("|---|---|---|---|---|")
+    fail = np.array([not r["success"] for r in got])
+    for axis in ("normal", "tangent"):
+        A = np.array([r[axis] for r in got])
+        for j, name in enumerate(PARTS):
+            mag = f"{np.abs(A[fail, j]).mean():.3f}" if fail.any() else "-"
+            print(f"| {name} | {axis} | {A[:, j].std():.3f} | {A[:, j].mean():+.3f} | {mag} |")
+    if args.json_out:
+        with open(args.json_out, "w", encoding="utf-8") as fh:
+            json.dump({"method": args.method, "seed": args.seed, "trials": args.trials, "config": args.config,
+                       "parts": PARTS, "rows": rows, "wall_s": wall}, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
