@@ -348,18 +348,41 @@ def test_holm_against_brute_force() -> None:
 
 
 def test_noninferiority_analytic_cases() -> None:
-    """Identical outcomes are non-inferior at any positive margin; a large deficit is not; z matches the formula."""
+    """Identical outcomes: non-inferior with enough trials, not with four; a large deficit is not; the z of a
+    case against Tango's statistic with the restricted MLE found by brute force."""
     from lodwlib.sim.stats import noninferiority
 
     same = [True] * 90 + [False] * 10
-    assert noninferiority(same, same, 0.03)["p_value"] == 0.0
+    assert noninferiority(same, same, 0.03)["p_value"] < 0.05
+    assert noninferiority(same[:4], same[:4], 0.03)["p_value"] > 0.3  # no discordant pair is not evidence
     worse = [False] * 20 + [True] * 80
     better = [True] * 100
-    r = noninferiority(worse, better, 0.03)
-    d, n = -0.2, 100
-    z = (d + 0.03) / math.sqrt((0.2 - d * d) / n)
-    assert r["difference"] == pytest.approx(d) and r["z"] == pytest.approx(z) and r["p_value"] > 0.99
+    assert noninferiority(worse, better, 0.03)["p_value"] > 0.99
     a = [True] * 50 + [False] * 50
     b = [True] * 45 + [False] * 5 + [True] * 3 + [False] * 47  # a_only 5, b_only 3
     r = noninferiority(a, b, 0.03)
-    assert (r["a_only"], r["b_only"]) == (5, 3) and 0.0 < r["p_value"] < 0.5
+    assert (r["a_only"], r["b_only"]) == (5, 3) and r["difference"] == pytest.approx(0.02)
+    # the restricted MLE of the b-only probability q under p10 - p01 = -0.03, by a fine grid of the likelihood
+    n, n10, n01, m = 100, 5, 3, 0.03
+    q = np.linspace(m + 1e-9, (1 + m) / 2 - 1e-9, 2_000_001)
+    loglik = n10 * np.log(q - m) + n01 * np.log(q) + (n - n10 - n01) * np.log(1 - 2 * q + m)
+    q_hat = q[np.argmax(loglik)]
+    z = (n10 - n01 + n * m) / math.sqrt(n * (2 * q_hat - m - m * m))
+    assert r["z"] == pytest.approx(z, rel=1e-5)
+    assert r["p_value"] == pytest.approx(0.5 * math.erfc(z / math.sqrt(2)), rel=1e-4)
+    with pytest.raises(ValueError):
+        noninferiority(a, b, 0.0)
+
+
+@pytest.mark.parametrize(("n", "m", "p01", "lowest"), [(100, 0.05, 0.15, 0.03), (30, 0.03, 0.05, 0.0)])
+def test_noninferiority_keeps_its_level(n, m, p01, lowest) -> None:
+    """Under H0's boundary (p_a - p_b = -margin) the test rejects at 0.05 in at most about 5 % of seeded samples,
+    also with few discordant pairs (30 pairs, 2 % a-only: the Wald test rejects in 23 % there)."""
+    from lodwlib.sim.stats import noninferiority
+
+    rng = np.random.default_rng(7)
+    rejections, draws = 0, 2000
+    for _ in range(draws):
+        cell = rng.choice(3, size=n, p=[p01 - m, p01, 1 - 2 * p01 + m])  # 0: a only, 1: b only, 2: concordant
+        rejections += noninferiority(list(cell == 0), list(cell == 1), m)["p_value"] < 0.05
+    assert lowest <= rejections / draws < 0.07

@@ -78,25 +78,36 @@ def mcnemar(a: Sequence[bool], b: Sequence[bool], alternative: str = "two-sided"
 def noninferiority(a: Sequence[bool], b: Sequence[bool], margin: float) -> dict[str, Any]:
     """One-sided paired test that ``a``'s success rate is not worse than ``b``'s by ``margin`` or more.
 
-    H0: ``p_a - p_b <= -margin``; H1: ``p_a - p_b > -margin``.  The Wald-type statistic of the paired
-    difference (Liu et al., Stat. Med. 2002, eq. 1): ``d = (n10 - n01) / n``,
-    ``se = sqrt((n10 + n01) / n - d^2) / sqrt(n)``, ``z = (d + margin) / se``, ``p = 1 - Phi(z)``
-    (with ``se = 0``: ``p = 0`` if ``d > -margin`` else 1).
+    H0: ``p_a - p_b <= -margin``; H1: ``p_a - p_b > -margin``.  Tango's score test (Stat. Med. 1998;
+    the restricted-maximum-likelihood test that Liu et al., Stat. Med. 2002, recommend over the Wald
+    test, which is anti-conservative with few discordant pairs and degenerate with none).  With
+    ``n10`` trials where only ``a`` succeeded, ``n01`` where only ``b`` did, ``n`` pairs and
+    ``delta0 = -margin``::
 
-    Returns ``{"a_only", "b_only", "difference": d, "margin", "z", "p_value"}``.
+        z = (n10 - n01 - n delta0) / sqrt(n (2 q + delta0 - delta0^2))
+
+    where ``q`` is the maximum-likelihood estimate of the probability of a ``b``-only pair under
+    ``p10 - p01 = delta0``: the root ``(sqrt(B^2 - 4 A C) - B) / (2 A)`` of ``A q^2 + B q + C`` with
+    ``A = 2 n``, ``B = -n10 - n01 + (2 n - n10 + n01) delta0``, ``C = -n01 delta0 (1 - delta0)``;
+    ``p = 1 - Phi(z)``.
+
+    Returns ``{"a_only", "b_only", "difference": (n10 - n01) / n, "margin", "z", "p_value"}``.
     """
     if not a:
         raise ValueError("paired outcomes need nonzero lengths")
+    margin = float(margin)
+    if not 0.0 < margin < 1.0:
+        raise ValueError(f"margin must lie in (0, 1), got {margin!r}")
     n = len(a)
     n10, n01 = _discordant(a, b)
-    d = (n10 - n01) / n
-    var = ((n10 + n01) / n - d * d) / n
-    if var <= 0.0:
-        z, p = math.inf if d > -margin else -math.inf, 0.0 if d > -margin else 1.0
-    else:
-        z = (d + margin) / math.sqrt(var)
-        p = float(norm.sf(z))
-    return {"a_only": n10, "b_only": n01, "difference": d, "margin": float(margin), "z": z, "p_value": p}
+    d0 = -margin
+    A = 2.0 * n
+    B = -n10 - n01 + (2.0 * n - n10 + n01) * d0
+    C = -n01 * d0 * (1.0 - d0)
+    q = (math.sqrt(max(B * B - 4.0 * A * C, 0.0)) - B) / (2.0 * A)
+    z = (n10 - n01 - n * d0) / math.sqrt(n * (2.0 * q + d0 - d0 * d0))
+    return {"a_only": n10, "b_only": n01, "difference": (n10 - n01) / n, "margin": margin, "z": z,
+            "p_value": float(norm.sf(z))}
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
