@@ -28,6 +28,7 @@ import dask_cluster  # noqa: E402
 from lodwlib import InvalidInputError, _parallel  # noqa: E402
 from lodwlib.sim import Scenario, run_trials  # noqa: E402
 from lodwlib.sim.study import StudyConfig, run_study  # noqa: E402
+from lodwlib.sim.study.runner import rotorpy_available  # noqa: E402
 
 #: Allocations of 1 MiB in :func:`dask_cluster.worker_state`, and the page faults that separate a tuned worker
 #: (heap reused: about one array's 256 pages in all) from an untuned one (about 256 per allocation).
@@ -123,13 +124,19 @@ def test_run_trials_dask_bitwise_equals_loky() -> None:
 
 
 def test_study_on_one_local_cluster_equals_loky() -> None:
+    # every part's size is given: the dataclass defaults are the full study's (an hour on 2 cores)
     sizes = dict(label="tiny", trials=2, jobs=2, methods=("te+at", "ow+tr"), map_trials=0, heading_trials=0,
                  rotorpy_trials=0, sensitivity_trials=0, diag_trials=0, plant_diag_trials=0, rotorpy_diag_trials=0,
-                 ablations=False)
+                 ablations=False, px4_trials=1, px4_methods=("ow+tr",), px4_hold_methods=(), px4_ruckig_methods=(),
+                 px4_wind_trials=0, px4_fast_trials=0, envelope_trials=0)
     a = run_study(StudyConfig(**sizes))
     b = run_study(StudyConfig(**sizes, backend="dask"))
     assert b["config"]["backend"] == "dask" and b["config"]["scheduler"] is None
     assert a["sagittal_outcomes"] == b["sagittal_outcomes"] and a["sagittal"] == b["sagittal"]
+    if rotorpy_available():
+        assert list(a["px4"]["blocks"]) == ["headline"] and "envelope" not in a["px4"]
+        assert a["px4"]["blocks"]["headline"]["outcomes"] == b["px4"]["blocks"]["headline"]["outcomes"]
+        assert a["px4"]["blocks"]["headline"]["summaries"] == b["px4"]["blocks"]["headline"]["summaries"]
 
 
 def test_bad_parallel_options() -> None:
