@@ -97,7 +97,7 @@ def noninferiority(a: Sequence[bool], b: Sequence[bool], margin: float) -> dict[
         raise ValueError("paired outcomes need nonzero lengths")
     margin = float(margin)
     if not 0.0 < margin < 1.0:
-        raise ValueError(f"margin must lie in (0, 1), got {margin!r}")
+        raise InvalidInputError(f"margin must lie in (0, 1), got {margin!r}")
     n = len(a)
     n10, n01 = _discordant(a, b)
     d0 = -margin
