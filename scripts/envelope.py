@@ -26,6 +26,7 @@ from lodwlib.sim import Scenario
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
 from lodwlib.sim.study.figures import draw_envelope
 from lodwlib.sim.study.px4 import run_envelope, seed_kind
+from lodwlib.sim.study.report import envelope_table
 
 
 def floats(text: str) -> list[float]:
@@ -52,22 +53,13 @@ def main(argv: list[str] | None = None) -> int:
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     env = run_envelope(args.method, cfg.scenario, args.inclinations, args.speeds, args.headings, args.trials,
                        args.seed, plant, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler)
-    cells = {tuple(c["index"]): c for c in env["cells"]}
     wall = env["wall_s"]
     kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
     print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, seed {args.seed} "
           f"({kind}); wall {wall:.0f} s on {args.jobs} jobs ({args.backend})\n")
     for h, heading in enumerate(args.headings):
         print(f"### heading {heading:g} deg (successes, Wilson 95 %)\n")
-        print("| inclination \\ speed | " + " | ".join(f"{v:g} m/s" for v in args.speeds) + " |")
-        print("|---" * (len(args.speeds) + 1) + "|")
-        for i, incl in enumerate(args.inclinations):
-            row = []
-            for s in range(len(args.speeds)):
-                cell = cells[h, i, s]
-                lo, hi = cell["ci95"]
-                row.append(f"{cell['successes']}/{cell['trials']} ({100 * lo:.0f}-{100 * hi:.0f} %)")
-            print(f"| {incl:g} deg | " + " | ".join(row) + " |")
+        print("\n".join(envelope_table(env, h)))
         print()
     if args.plot:
         draw_envelope(env, args.plot, title=f"{args.method.upper()}, {args.plant} plant, {args.trials} trials per "

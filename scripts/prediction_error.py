@@ -37,6 +37,7 @@ from lodwlib import _parallel
 from lodwlib.controller import Stage
 from lodwlib.sim import Scenario, cached_library, make_controller, run_trial
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
+from lodwlib.sim.study.px4 import seed_kind
 
 #: The parts of the error, in the order printed.
 PARTS = ("position", "velocity x H", "car vs constant velocity", "total")
@@ -63,7 +64,7 @@ class Recorder:
         self.path.append((w.time, w.position.copy(), w.predictable_velocity.copy()))
         if self.entry is None and sp.stage == Stage.ATTITUDE and sp.plan is not None and sp.plan.trajectory is not None:
             p_hat, v_hat = self.inner.estimator.predict(w.time).state_at(w.time)
-            self.entry = {"world_time": w.time, "end_time": sp.plan.trajectory.end_time, "p_hat": p_hat,
+            self.entry = {"path_index": len(self.path) - 1, "end_time": sp.plan.trajectory.end_time, "p_hat": p_hat,
                           "v_hat": v_hat, "normal": w.normal.copy(), "tangent": w.tangent.copy()}
         return sp
 
@@ -90,9 +91,8 @@ def one_trial(method: str, scenario: Scenario, seed: int, index: int, plant: Any
     e = rec.entry
     if e is None:
         return out
-    k = next(i for i, r in enumerate(rec.path) if r[0] == e["world_time"])
-    _, p, v = rec.path[k]
-    H = e["end_time"] - e["world_time"]
+    world_time, p, v = rec.path[e["path_index"]]
+    H = e["end_time"] - world_time
     parts = (e["p_hat"] - p, (e["v_hat"] - v) * H, p + v * H - truth_at(rec.path, e["end_time"]))
     vectors = (*parts, sum(parts))
     out["horizon"] = H
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                                          scheduler=args.scheduler), key=lambda r: r["index"])
     wall = time.perf_counter() - t0
     got = [r for r in rows if "normal" in r]
-    kind = "development" if args.seed < 1000 else "fresh (reported)"
+    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
     print(f"## {args.method}, {args.plant} plant, {args.trials} trials, seed {args.seed} ({kind}); "
           f"{len(got)} reached the attitude stage, {sum(r['success'] for r in got)} of them succeeded; "
           f"mean horizon {np.mean([r['horizon'] for r in got]):.3f} s; wall {wall:.0f} s\n")

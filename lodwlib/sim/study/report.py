@@ -24,6 +24,7 @@ __all__ = [
     "GOAL_SIGNIFICANCE",
     "PAPER_LABEL",
     "PX4_GOAL_RATES",
+    "envelope_table",
     "px4_section",
     "seed_text",
     "evaluate_goals",
@@ -174,6 +175,21 @@ def _pct(s: Mapping[str, Any]) -> str:
             f"[{100 * s['ci95'][0]:.0f}, {100 * s['ci95'][1]:.0f}]")
 
 
+def envelope_table(env: Mapping[str, Any], heading_index: int) -> list[str]:
+    """Markdown table (lines) of one heading of :func:`~lodwlib.sim.study.px4.run_envelope`'s result: inclination
+    rows, car speed columns, ``successes/trials`` and the Wilson 95 % interval in every cell."""
+    cells = {tuple(c["index"]): c for c in env["cells"]}
+    L = ["| inclination \\ speed | " + " | ".join(f"{v:g} m/s" for v in env["speeds"]) + " |",
+         "|---" * (len(env["speeds"]) + 1) + "|"]
+    for i, incl in enumerate(env["inclinations"]):
+        row = []
+        for k in range(len(env["speeds"])):
+            c = cells[heading_index, i, k]
+            row.append(f"{c['successes']}/{c['trials']} ({100 * c['ci95'][0]:.0f}-{100 * c['ci95'][1]:.0f} %)")
+        L.append(f"| {incl:g} deg | " + " | ".join(row) + " |")
+    return L
+
+
 def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
     """Markdown of the px4 part (:func:`~lodwlib.sim.study.runner.run_px4`): every block's table and tests, the
     TR-vs-AT check, the envelope (``figure``: its image, relative to results.md), and issue 12's goals
@@ -231,21 +247,12 @@ def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
         L.append("")
     env = P.get("envelope")
     if env:
-        cells = {tuple(c["index"]): c for c in env["cells"]}
         L += ["### Envelope: inclination x car speed x heading", "",
               f"{env['method'].upper()} in `Scenario()` with each cell's `inclination_deg`, `speed` and `heading_deg` "
               f"and nothing else changed, {env['trials']} paired trials per cell (the same seeds in every cell); "
               "successes with the Wilson 95 % interval.", ""]
         for h, heading in enumerate(env["headings"]):
-            L += [f"Heading {heading:g} deg:", "",
-                  "| inclination \\ speed | " + " | ".join(f"{v:g} m/s" for v in env["speeds"]) + " |",
-                  "|---" * (len(env["speeds"]) + 1) + "|"]
-            for i, incl in enumerate(env["inclinations"]):
-                row = [f"{cells[h, i, k]['successes']}/{cells[h, i, k]['trials']} "
-                       f"({100 * cells[h, i, k]['ci95'][0]:.0f}-{100 * cells[h, i, k]['ci95'][1]:.0f} %)"
-                       for k in range(len(env["speeds"]))]
-                L.append(f"| {incl:g} deg | " + " | ".join(row) + " |")
-            L.append("")
+            L += [f"Heading {heading:g} deg:", "", *envelope_table(env, h), ""]
     if env and figure:
         L += [f"![envelope success maps]({figure})", ""]
     L += ["## Goals (issue 12)", "", "| goal | configuration | measured | status |", "|---|---|---|---|"]
