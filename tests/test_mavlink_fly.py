@@ -346,8 +346,9 @@ def test_stale_detections_fail_safe(library: Library) -> None:
 
 def test_garbage_bytes_are_survived(library: Library) -> None:
     # a 1 s stale timeout: under a loaded machine (load 4 on 2 cores) the default 0.3 s failed once between
-    # two states, before the state stopped
-    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=3.0), stale_timeout=1.0)
+    # two states, before the state stopped; the state stops 5 s after the vehicle starts, so that the loop's
+    # start-up (connect, clock sync, library) leaves it more than 30 cycles (at 3 s it left 18 in a full run)
+    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=5.0), stale_timeout=1.0)
     assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
     assert res.counts.get("bad_data", 0) > 0 and len(res.samples["stage"]) > 30
 
