@@ -346,9 +346,13 @@ def test_stale_detections_fail_safe(library: Library) -> None:
 
 def test_garbage_bytes_are_survived(library: Library) -> None:
     # a 1 s stale timeout: under a loaded machine (load 4 on 2 cores) the default 0.3 s failed once between
-    # two states, before the state stopped; the state stops 5 s after the vehicle starts, so that the loop's
-    # start-up (connect, clock sync, library) leaves it more than 30 cycles (at 3 s it left 18 in a full run)
-    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=5.0), stale_timeout=1.0)
+    # two states, before the state stopped. The fake's garbage (40 random bytes every 2 ms) starts frames that
+    # swallow the datagrams behind them: measured, 19 of 40 heartbeats (2 Hz) arrive, with gaps up to 3 s,
+    # so a 3 s connect timeout failed in CI ("no HEARTBEAT"); 10 s (the bridge's default) and a state that
+    # stops 8 s after the vehicle starts leave the connect >= 12 heartbeats (all lost: p ~ 2e-4) and the
+    # loop more than 30 cycles
+    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=8.0), stale_timeout=1.0,
+                        connect_timeout=10.0)
     assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
     assert res.counts.get("bad_data", 0) > 0 and len(res.samples["stage"]) > 30
 
