@@ -45,10 +45,12 @@ __all__ = [
     "MAX_INTERVALS",
     "MAX_ROUNDS",
     "MAX_RTOL",
+    "PROOF_TOL",
     "RATE_GRID",
     "RATE_RTOL",
     "SPLIT",
     "SegmentLimits",
+    "VIOLATION_SAMPLES",
     "bernstein_max",
     "bernstein_nonnegative",
     "nonnegative",
@@ -81,6 +83,11 @@ EXTREMA_RTOL: float = 1e-8
 RATE_RTOL: float = 1e-7
 #: Grid points per piece of the body rate's first bracket in :func:`thrust_and_body_rate`.
 RATE_GRID: int = 64
+#: Points per piece (ends included) at which :meth:`SegmentLimits.violation` evaluates each limit first.
+VIOLATION_SAMPLES: int = 33
+#: A value below ``-PROOF_TOL`` times its row's largest coefficient proves the row negative (rounding
+#: in the evaluation is ~1e-15 of that scale), so :func:`bernstein_nonnegative` could never certify it.
+PROOF_TOL: float = 1e-9
 
 
 # --------------------------------------------------------------------------------------------------
@@ -208,6 +215,15 @@ def _split(m1: int, n: int) -> np.ndarray:
                 arr = (1.0 - t) * arr[:, :-1] + t * arr[:, 1:]
             out[:, k * m1 + lev] = arr[:, 0]
     return _frozen(out)
+
+
+@functools.cache
+def _values(m1: int, n: int) -> np.ndarray:
+    """``(m+1, n)``: Bernstein coefficients on ``[0, 1]`` -> the polynomial's values at ``u = k / (n - 1)``."""
+    m = m1 - 1
+    u = np.linspace(0.0, 1.0, n)
+    return _frozen(np.array([[math.comb(m, i) * u[k] ** i * (1.0 - u[k]) ** (m - i) for k in range(n)]
+                             for i in range(m1)]))
 
 
 def to_bernstein(c: np.ndarray, width: np.ndarray) -> np.ndarray:
@@ -364,8 +380,8 @@ class SegmentLimits:
     matrix), ``(n g)^2 - q`` and ``w^2 q^2 - N`` (``q = |c|^2``, ``N = |c x j|^2``, formed as
     Bernstein products; free fall with jerk, ``q = 0 < N``, fails the last).  All are written at
     the largest degree (``4 D - 8``; degree elevation keeps a polynomial and its bound) and decided
-    in one :func:`bernstein_nonnegative` call.  Conservative: a limit touched exactly may be
-    reported violated.
+    by :func:`bernstein_nonnegative` (:meth:`violation` in stages, cheapest first).  Conservative: a
+    limit touched exactly may be reported violated.
     """
 
     def __init__(self, max_velocity: ArrayLike, min_acceleration: ArrayLike, max_acceleration: ArrayLike,
@@ -460,39 +476,106 @@ class SegmentLimits:
         self._rate = _frozen(rate.reshape(nqc * nqc, -1))
         _split(self.size, FIRST_SPLIT), _split(self.size, SPLIT)  # build the cached splits now, not in a step
 
+    def _inputs(self, d: np.ndarray, width: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``x = [d, 1]`` ``(P, n)`` and the widths ``(P, 1)`` of pieces ``d`` ``(P, 3, D+1)``."""
+        P = d.shape[0]
+        x = np.ones((P, self._n))
+        x[:, :-1] = d.reshape(P, -1)
+        return x, np.asarray(width, dtype=np.float64)[:, None]
+
+    def _linear_rows(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The velocity, acceleration (and ground) limits, Bernstein ``(P, rows, size)``."""
+        P = x.shape[0]
+        return ((x @ self._linear).reshape(P, self._rows, -1) * (w ** self._powers)[:, None, :]) @ self._lift
+
+    def _products(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``[q, c x j]`` in Bernstein form (products of ``z = [c, j]``), ``(P, sq + 3 sc)``."""
+        z = ((x @ self._cj) * w ** self._cj_powers) @ self._cj_bernstein
+        return (z[:, :, None] * z[:, None, :]).reshape(x.shape[0], -1) @ self._quad
+
+    def _thrust_row(self, qc: np.ndarray) -> np.ndarray:
+        """``(n g)^2 - q``, ``(P, size)``."""
+        return self._thrust_limit - qc[:, :self._sq] @ self._lift_q
+
+    def _rate_row(self, qc: np.ndarray) -> np.ndarray:
+        """``w^2 q^2 - |c x j|^2``, ``(P, size)``."""
+        return (qc[:, :, None] * qc[:, None, :]).reshape(qc.shape[0], -1) @ self._rate
+
     def bernstein(self, d: np.ndarray, width: np.ndarray) -> np.ndarray:
         """The limit polynomials of pieces ``d`` ``(P, 3, D+1)`` over ``width`` ``(P,)`` s, as Bernstein
         coefficients ``(P, R, size)``, in the order of :attr:`names`."""
-        P = d.shape[0]
-        w = np.asarray(width, dtype=np.float64)[:, None]
-        x = np.ones((P, self._n))
-        x[:, :-1] = d.reshape(P, -1)
-        out = np.empty((P, self._rows + 2, self.size))
-        out[:, :self._rows] = ((x @ self._linear).reshape(P, self._rows, -1) * (w ** self._powers)[:, None, :]) \
-            @ self._lift
-        z = ((x @ self._cj) * w ** self._cj_powers) @ self._cj_bernstein
-        qc = (z[:, :, None] * z[:, None, :]).reshape(P, -1) @ self._quad
-        out[:, self._rows] = self._thrust_limit - qc[:, :self._sq] @ self._lift_q
-        out[:, self._rows + 1] = (qc[:, :, None] * qc[:, None, :]).reshape(P, -1) @ self._rate
+        x, w = self._inputs(d, width)
+        out = np.empty((d.shape[0], self._rows + 2, self.size))
+        out[:, :self._rows] = self._linear_rows(x, w)
+        qc = self._products(x, w)
+        out[:, self._rows] = self._thrust_row(qc)
+        out[:, self._rows + 1] = self._rate_row(qc)
         return out
 
     def satisfied(self, d: np.ndarray, width: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
-        """Per piece, whether the limits named (a subset of :attr:`names`) hold: ``(P,)`` bool."""
-        rows = [i for i, name in enumerate(self.names) if name in names]
-        sel = self.bernstein(d, width)[:, rows]
+        """Per piece, whether the limits named (a subset of :attr:`names`) hold: ``(P,)`` bool.
+
+        The limits named are decided in one :func:`bernstein_nonnegative` batch, as the rows of
+        :meth:`bernstein`; only those named are formed."""
+        x, w = self._inputs(d, width)
+        parts = []
+        linear = [i for i, name in enumerate(self.names[:self._rows]) if name in names]
+        if linear:
+            parts.append(self._linear_rows(x, w)[:, linear])
+        thrust, rate = "thrust-to-weight" in names, "body rate" in names
+        if thrust or rate:
+            qc = self._products(x, w)
+            if thrust:
+                parts.append(self._thrust_row(qc)[:, None])
+            if rate:
+                parts.append(self._rate_row(qc)[:, None])
+        if not parts:
+            return np.ones(d.shape[0], dtype=bool)
+        sel = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
         P, R, S = sel.shape
         return np.all(bernstein_nonnegative(sel.reshape(P * R, S)).reshape(P, R), axis=1)
 
     def violation(self, d: np.ndarray, width: np.ndarray) -> str | None:
         """The first violated limit of :attr:`names` (``"velocity"``, ``"acceleration"``, ``"ground
         clearance"``, ``"thrust-to-weight"`` or ``"body rate"``) of pieces ``d`` ``(P, 3, D+1)`` over
-        ``width`` ``(P,)`` s, or ``None``."""
-        b = self.bernstein(d, width)
-        P, R, S = b.shape
-        ok = bernstein_nonnegative(b.reshape(P * R, S)).reshape(P, R).all(axis=0)
-        if ok.all():
-            return None
-        return self.names[int(np.argmin(ok))]
+        ``width`` ``(P,)`` s, or ``None``.
+
+        Decided in stages, cheapest first: the linear limits (velocity, acceleration, ground), then
+        the thrust, then the body rate, each formed only when those before it hold (most of
+        FindTime's rejected candidates fail the first stage); within a stage only the
+        limits before the first one a sample proves violated are decided (:meth:`_first_violated`).
+        The answer is :meth:`bernstein`'s rows decided in one batch, except where that batch would
+        have run out of :data:`MAX_INTERVALS` (each stage has the whole budget)."""
+        x, w = self._inputs(d, width)
+        P = d.shape[0]
+        r = self._first_violated(self._linear_rows(x, w))
+        if r is not None:
+            return self.names[r]
+        qc = self._products(x, w)
+        if self._first_violated(self._thrust_row(qc).reshape(P, 1, -1)) is not None:
+            return "thrust-to-weight"
+        if self._first_violated(self._rate_row(qc).reshape(P, 1, -1)) is not None:
+            return "body rate"
+        return None
+
+    @staticmethod
+    def _first_violated(rows: np.ndarray) -> int | None:
+        """The first row of ``rows`` ``(P, R, S)`` (Bernstein, pieces x limits) that
+        :func:`bernstein_nonnegative` does not certify on every piece, or ``None``.
+
+        The rows are evaluated at :data:`VIOLATION_SAMPLES` points per piece first; a value below
+        ``-PROOF_TOL`` of the row's scale proves it violated, and only the rows before the first
+        proven one are decided."""
+        P, R, S = rows.shape
+        flat = rows.reshape(P * R, S)
+        low = (flat @ _values(S, VIOLATION_SAMPLES)).min(axis=1) + PROOF_TOL * np.abs(flat).max(axis=1)
+        proven = np.flatnonzero(low.reshape(P, R).min(axis=0) < 0.0)
+        first = int(proven[0]) if proven.size else R
+        if first:
+            ok = bernstein_nonnegative(rows[:, :first].reshape(P * first, S)).reshape(P, first).all(axis=0)
+            if not ok.all():
+                return int(np.argmin(ok))
+        return first if first < R else None
 
 
 def segment_extrema(d: np.ndarray, width: np.ndarray, rtol: float = EXTREMA_RTOL) -> tuple[

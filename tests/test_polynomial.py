@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
@@ -174,6 +175,41 @@ def test_segment_limits_decide_as_brute_force() -> None:
             assert got is None, (got, margins)
         verdicts[got is None] += 1
     assert verdicts[True] > 10 and verdicts[False] > 10
+
+
+def test_staged_violation_equals_one_batch() -> None:
+    """``violation`` decides its limits in stages, skipping rows after one a sample proves negative; the
+    answer must be the one-batch decision of all of :meth:`bernstein`'s rows (the first row not certified,
+    by name order), on random single and multi-piece segments, many of them near a limit (scaled to touch
+    it, where the decision needs deep refinement)."""
+    rng = np.random.default_rng(11)
+    lim = VehicleLimits(max_velocity=(3.0, 3.0, 3.0), max_acceleration=(8.0, 8.0, 8.0),
+                        min_acceleration=(-8.0, -8.0, -GRAVITY), thrust_to_weight=1.8, max_body_rate=6.0)
+    limits = polynomial.SegmentLimits(lim.max_velocity, lim.min_acceleration, lim.max_acceleration, lim.min_height,
+                                      lim.thrust_to_weight, lim.max_body_rate)
+    seen = collections.Counter()
+    for trial in range(400):
+        P = 1 if trial % 4 else int(rng.integers(2, 4))
+        d = np.empty((P, 3, 6))
+        width = rng.uniform(0.2, 2.0, P)
+        for i in range(P):
+            x0 = np.concatenate([[0, 0, 1.0], rng.uniform(-2, 2, 3), rng.uniform(-4, 4, 3)])
+            x1 = np.concatenate([rng.uniform(-2, 2, 2), [rng.uniform(0.3, 2.0)], rng.uniform(-2, 2, 3),
+                                 rng.uniform(-4, 4, 3)])
+            d[i] = polynomial.quintic(x0, x1, width[i])
+        if trial % 3 == 0:  # scale the motion about its start so that the velocity just touches its bound
+            v_peak = max(np.abs(polynomial.taylor_eval(d[i], np.linspace(0, width[i], 2001)[:, None], 1)).max()
+                         for i in range(P))
+            d[:, :, 1:] *= 3.0 / v_peak * (1.0 + rng.choice([-1e-7, 0.0, 1e-7]))
+        b = limits.bernstein(d, width)
+        R, S = b.shape[1:]
+        ok = polynomial.bernstein_nonnegative(b.reshape(P * R, S)).reshape(P, R).all(axis=0)
+        expected = None if ok.all() else limits.names[int(np.argmin(ok))]
+        got = limits.violation(d, width)
+        assert got == expected, (trial, got, expected)
+        seen[got] += 1
+    assert seen[None] > 10 and seen["velocity"] > 10 and seen["acceleration"] > 10 \
+        and seen["thrust-to-weight"] + seen["body rate"] > 10, seen
 
 
 def test_polynomial_trajectory_interface() -> None:
