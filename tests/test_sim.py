@@ -169,6 +169,13 @@ def test_car_world_at_any_heading() -> None:
 def test_wilson_interval_known_values() -> None:
     lo, hi = wilson_interval(7, 10)
     assert lo == pytest.approx(0.3968, abs=1e-4) and hi == pytest.approx(0.8922, abs=1e-4)
+    z = 1.959963984540054  # the score interval's closed form, as Wilson (1927) has it
+    for n in (1, 7, 50, 301):
+        for k in range(n + 1):
+            p, den = k / n, 1.0 + z * z / n
+            centre = (p + z * z / (2 * n)) / den
+            half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+            assert wilson_interval(k, n) == pytest.approx((centre - half, centre + half), abs=1e-12)
     for n in (3, 20, 500):
         assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
     rng = np.random.default_rng(3)

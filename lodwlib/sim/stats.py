@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import binom, norm
+from scipy.stats import binom, binomtest, norm
 
 from ..errors import InvalidInputError
 from .scenario import SUCCESS_BOX
@@ -21,22 +21,17 @@ from .trial import TrialResult
 
 __all__ = ["ALTERNATIVES", "holm", "mcnemar", "noninferiority", "summarize", "wilson_interval"]
 
-#: Normal quantile of the 95 % interval.
-Z95 = 1.959963984540054
+#: Confidence level of the reported intervals.
+CONFIDENCE = 0.95
 
 
-def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (``(0, 1)`` for no trials)."""
+def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (``scipy.stats.binomtest``'s, exact at 0 and
+    ``trials`` successes); ``(0, 1)`` for no trials."""
     if trials <= 0:
         return 0.0, 1.0
-    p = successes / trials
-    den = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / den
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / den
-    # exact ends at 0 and n successes (centre - half rounds to ~1e-17 there)
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == trials else min(1.0, centre + half)
-    return lo, hi
+    ci = binomtest(int(successes), int(trials)).proportion_ci(confidence, method="wilson")
+    return float(ci.low), float(ci.high)
 
 
 def _discordant(a: Sequence[bool], b: Sequence[bool]) -> tuple[int, int]:
