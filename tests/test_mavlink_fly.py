@@ -501,8 +501,10 @@ def test_cli_stale_state_and_log(tmp_path: pathlib.Path) -> None:
 def test_cli_ctrl_c_climbs_then_exits_130() -> None:
     port = free_udp_port()
     vehicle = FakeVehicle(port, VehicleSetup(), lifetime=60.0)
+    # a 1 s stale timeout: the point is Ctrl-C, and a clean-clone run of the suite once ended this one with
+    # exit 3 (a failsafe) instead of 130; the assertion now prints the bridge's stderr
     proc = _lodw("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mass", "1", "--hover-thrust", "0.4",
-                 "--connect-timeout", "20")
+                 "--connect-timeout", "20", "--stale-timeout", "1")
     vehicle.start()
     try:
         deadline = time.monotonic() + 30.0
@@ -514,7 +516,7 @@ def test_cli_ctrl_c_climbs_then_exits_130() -> None:
         time.sleep(0.2)
     finally:
         vehicle.stop()
-    assert code == 130
+    assert code == 130, err
     assert _one_line(err) == "lodw: interrupted (Ctrl-C): level climb for 1 s, stream stopped"
     climb = B.normalised_thrust(GRAVITY + 2.0, 1.0, 0.4)
     after = [(t, m) for t, m in vehicle.messages("SET_ATTITUDE_TARGET") if t > t_sig]
