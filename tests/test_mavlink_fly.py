@@ -78,7 +78,12 @@ def _lodw(*args: str, **kw: object) -> subprocess.Popen:
 
 
 def _finish(proc: subprocess.Popen, timeout: float = 60.0) -> tuple[int, str, str]:
-    out, err = proc.communicate(timeout=timeout)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f"lodw did not exit within {timeout:g} s; its stderr:\n{err}") from None
     return proc.returncode, out, err
 
 
@@ -501,12 +506,11 @@ def test_cli_stale_state_and_log(tmp_path: pathlib.Path) -> None:
 def test_cli_ctrl_c_climbs_then_exits_130() -> None:
     port = free_udp_port()
     vehicle = FakeVehicle(port, VehicleSetup(), lifetime=60.0)
-    # the point is Ctrl-C: a clean-clone run of the suite once ended this one with exit 3 (a failsafe) instead
-    # of 130, cause not seen (not reproduced: 4 runs under 2 busy loops; with the default engage a still fake
-    # flies 15 s without a failsafe). A 1 s stale timeout (the likeliest failsafe under load) and never engaging
-    # rule out the failsafes that are not the subject; the assertion prints the bridge's stderr
+    # flaky in two clean-clone runs of the whole suite (never alone): once exit 3 (a failsafe) instead of 130,
+    # once no exit within 60 s of the SIGINT (with --stale-timeout 1 --engage-after 100); cause not found,
+    # so the failure now shows the bridge's stderr
     proc = _lodw("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mass", "1", "--hover-thrust", "0.4",
-                 "--connect-timeout", "20", "--stale-timeout", "1", "--engage-after", "100")
+                 "--connect-timeout", "20")
     vehicle.start()
     try:
         deadline = time.monotonic() + 30.0
