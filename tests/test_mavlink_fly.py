@@ -506,11 +506,12 @@ def test_cli_stale_state_and_log(tmp_path: pathlib.Path) -> None:
 def test_cli_ctrl_c_climbs_then_exits_130() -> None:
     port = free_udp_port()
     vehicle = FakeVehicle(port, VehicleSetup(), lifetime=60.0)
-    # flaky in two clean-clone runs of the whole suite (never alone): once exit 3 (a failsafe) instead of 130,
-    # once no exit within 60 s of the SIGINT (with --stale-timeout 1 --engage-after 100); cause not found,
-    # so the failure now shows the bridge's stderr
+    # a 1 s stale timeout: in clean-clone runs of the whole suite (never alone) the fake's thread paused, and
+    # the default 0.3 s ended this test with "detections stale: no new LANDING_TARGET for 0.31 s" (exit 3).
+    # One run with --stale-timeout 1 --engage-after 100 instead hung 60 s after the SIGINT (cause not seen;
+    # _finish now shows a hung lodw's stderr)
     proc = _lodw("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mass", "1", "--hover-thrust", "0.4",
-                 "--connect-timeout", "20")
+                 "--connect-timeout", "20", "--stale-timeout", "1")
     vehicle.start()
     try:
         deadline = time.monotonic() + 30.0
