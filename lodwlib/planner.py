@@ -19,7 +19,10 @@ Each call of :meth:`Planner.step` (30 Hz onboard) does:
    :attr:`PlannerSettings.scan_step` until a candidate fails; if not, it
    scans up with that step, at most :attr:`PlannerSettings.max_delay` past
    the last rendezvous.  Cold (no last plan), it scans up from
-   :attr:`PlannerSettings.min_time`.  The bracket found is refined by
+   :attr:`PlannerSettings.min_time`; in the polynomial family a scan up
+   decides :attr:`PlannerSettings.scan_batch` points at a time by one batch
+   proof first and skips those it proves infeasible (the same answer, cheaper
+   where a cold scan rejects its first ~20 points).  The bracket found is refined by
    bisection to :attr:`PlannerSettings.time_tol`; all of it within
    :attr:`PlannerSettings.time_budget`.  Feasibility is not monotone in
    ``T_f`` (ruckig's blocked intervals), so this finds the first feasible
@@ -107,6 +110,8 @@ CACHE_SPEED_QUANTUM: float = 0.01
 ACCEL_SHIFT_TOL: float = 1e-9
 #: Library lookups kept in the cache.
 CACHE_SIZE: int = 64
+#: Largest :attr:`PlannerSettings.scan_batch` (a scan of ``max_time / scan_step`` points at most).
+MAX_SCAN_BATCH: int = 1000
 #: The planner's logger: internal errors caught by :meth:`Planner.step` are logged here as warnings.
 logger = logging.getLogger(__name__)
 
@@ -157,6 +162,13 @@ class PlannerSettings(SettingsBase):
         tail exactly becomes infeasible near the end even with perfect tracking
         (the exact-duration reachable set collapses to a point); without this
         bound FindTime would jump to a far later family of solutions there.
+    scan_batch : int
+        FindTime's scan up, after its first point, takes this many points at a time and skips those
+        one batch proves infeasible (a sample of each first segment they would try violates a
+        linear limit: :meth:`lodwlib.polynomial.SegmentLimits.proven_violated`), so a cold scan
+        from ``min_time``, which rejects some 20 points, decides most of them at once.  The
+        polynomial family only; the answer is the same for any value (``0`` or ``1``: each point
+        alone).
     time_budget : s or None
         Wall-clock budget of one FindTime; when it runs out, the smallest feasible
         ``T_f`` found so far is taken (or FindTime fails).  ``None``: no budget
@@ -180,6 +192,7 @@ class PlannerSettings(SettingsBase):
     scan_step: float = 0.1
     time_tol: float = 0.01
     max_delay: float = 0.5
+    scan_batch: int = 8
     time_budget: float | None = 0.02
     family: str = "polynomial"
 
@@ -197,6 +210,10 @@ class PlannerSettings(SettingsBase):
         s(self, "scan_step", as_positive_float(self.scan_step, "scan_step", 10.0))
         s(self, "time_tol", as_positive_float(self.time_tol, "time_tol", 10.0))
         s(self, "max_delay", as_positive_float(self.max_delay, "max_delay", 100.0))
+        n = self.scan_batch
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 0 <= int(n) <= MAX_SCAN_BATCH:
+            raise InvalidInputError(f"scan_batch must be an integer in [0, {MAX_SCAN_BATCH}], got {n!r}")
+        s(self, "scan_batch", int(n))
         if self.time_budget is not None:
             s(self, "time_budget", as_positive_float(self.time_budget, "time_budget", 10.0))
         if self.family not in FAMILIES:
@@ -879,16 +896,7 @@ class Planner:
         if target[2] < self.limits.min_height:
             return None, "terminal state below the ground clearance"
         T = self.segment_time
-        if chain is None:
-            ks = [0]
-            waypoints = target[None, :]
-            d = None
-        else:
-            d = target - chain.states[0]
-            waypoints = shift_waypoints_unchecked(chain.states, d, T)
-            k = forward_nearest(waypoints[:, 0:3], xq[0:3])
-            k = max(min(k, int(math.floor((T_f - MIN_FIRST_SEGMENT) / T))), 0)
-            ks = [k, k - 1] if k > 0 else [0]
+        waypoints, ks, d = self._waypoints(xq, chain, target, T_f)
         why = "first segment unreachable"
         for k in ks:
             if d is not None and chain is not None and not self._links_ok(chain, d, k) \
@@ -917,6 +925,46 @@ class Planner:
                 continue
             return _Candidate(T_f=T_f, k=k, waypoints=waypoints[:k + 1], first=phases), ""
         return None, why
+
+    def _waypoints(self, xq: np.ndarray, chain: _Chain | None, target: np.ndarray,
+                   T_f: float) -> tuple[np.ndarray, list[int], np.ndarray | None]:
+        """A candidate's waypoints ``(W, 9)`` (the chain moved to ``target`` by Property 2; TE: the target
+        alone), the waypoints ``k`` its first segment may go to (forward-nearest, then ``k - 1``) and
+        the shift ``d`` (``None`` for TE)."""
+        if chain is None:
+            return target[None, :], [0], None
+        T = self.segment_time
+        d = target - chain.states[0]
+        waypoints = shift_waypoints_unchecked(chain.states, d, T)
+        k = forward_nearest(waypoints[:, 0:3], xq[0:3])
+        k = max(min(k, int(math.floor((T_f - MIN_FIRST_SEGMENT) / T))), 0)
+        return waypoints, ([k, k - 1] if k > 0 else [0]), d
+
+    def _proven_infeasible(self, t: float, xq: np.ndarray, surface: SurfacePrediction, phi: float,
+                           chain: _Chain | None, times: list[float]) -> set[float]:
+        """Those of the candidate ``times`` that one batch proves infeasible: every first segment
+        :meth:`_candidate` would try fails a sample of a linear limit
+        (:meth:`~lodwlib.polynomial.SegmentLimits.proven_violated`), or the terminal state is below
+        the ground.  The polynomial family only (:attr:`PlannerSettings.scan_batch`)."""
+        assert self._segments is not None
+        out: set[float] = set()
+        pieces, widths, owner = [], [], []
+        for i, T_f in enumerate(times):
+            target = self._target(surface, t + T_f, phi)
+            if target[2] < self.limits.min_height:
+                out.add(T_f)
+                continue
+            waypoints, ks, _ = self._waypoints(xq, chain, target, T_f)
+            for k in ks:
+                duration = T_f - k * self.segment_time
+                pieces.append(self._quintic(xq, waypoints[k], duration))
+                widths.append(duration)
+                owner.append(i)
+        if pieces:
+            proven = self._segments.proven_violated(np.array(pieces), np.array(widths))
+            rows = np.array(owner)
+            out.update(times[i] for i in set(owner) if proven[rows == i].all())
+        return out
 
     def _find_time(self, t: float, xq: np.ndarray, surface: SurfacePrediction,
                    phi: float) -> tuple[_Candidate | None, str]:
@@ -966,11 +1014,23 @@ class Planner:
                 best = c
                 step *= 2.0
         else:
+            # the scan up: its first point alone (a warm scan usually ends there), then scan_batch points
+            # at a time, skipping those one batch proves infeasible (the same answer: each is
+            # infeasible; the last point, hi, is always decided, for its reason)
             x = start
+            batch = st.scan_batch if self._segments is not None else 0
+            block: list[float] = []
+            proven: set[float] = set()
             while x < hi and not out_of_time():
+                first = bad is None
                 bad = x
                 x = min(x + h, hi)
-                c = feasible(x)
+                if batch > 1 and not first and x not in block:
+                    block = [x]
+                    while len(block) < batch and block[-1] < hi:
+                        block.append(min(block[-1] + h, hi))
+                    proven = self._proven_infeasible(t, xq, surface, phi, chain, [y for y in block if y < hi])
+                c = None if x in proven else feasible(x)
                 if c is not None:
                     best = c
                     break

@@ -558,18 +558,35 @@ class SegmentLimits:
             return "body rate"
         return None
 
+    def proven_violated(self, d: np.ndarray, width: np.ndarray) -> np.ndarray:
+        """Per piece of ``d`` ``(P, 3, D+1)`` over ``width`` ``(P,)`` s, whether a sample proves one of its
+        linear limits (velocity, acceleration, ground) violated: ``(P,)`` bool.
+
+        Where ``True``, :meth:`violation` of that piece alone is not ``None`` (a value below
+        ``-PROOF_TOL`` of the row's scale is negative whatever the rounding, so no Bernstein
+        subdivision certifies the row); ``False`` decides nothing.  One batch for many pieces: a
+        FindTime scan skips the candidates it proves infeasible."""
+        x, w = self._inputs(d, width)
+        return np.any(self._proven(self._linear_rows(x, w)), axis=1)
+
+    @staticmethod
+    def _proven(rows: np.ndarray) -> np.ndarray:
+        """``(P, R)`` bool: rows ``(P, R, S)`` (Bernstein) with a value at one of :data:`VIOLATION_SAMPLES`
+        points below ``-PROOF_TOL`` of the row's scale (proven negative)."""
+        P, R, S = rows.shape
+        flat = rows.reshape(P * R, S)
+        low = (flat @ _values(S, VIOLATION_SAMPLES)).min(axis=1) + PROOF_TOL * np.abs(flat).max(axis=1)
+        return (low < 0.0).reshape(P, R)
+
     @staticmethod
     def _first_violated(rows: np.ndarray) -> int | None:
         """The first row of ``rows`` ``(P, R, S)`` (Bernstein, pieces x limits) that
         :func:`bernstein_nonnegative` does not certify on every piece, or ``None``.
 
-        The rows are evaluated at :data:`VIOLATION_SAMPLES` points per piece first; a value below
-        ``-PROOF_TOL`` of the row's scale proves it violated, and only the rows before the first
-        proven one are decided."""
+        The rows are evaluated at :data:`VIOLATION_SAMPLES` points per piece first (:meth:`_proven`);
+        only the rows before the first one proven violated on some piece are decided."""
         P, R, S = rows.shape
-        flat = rows.reshape(P * R, S)
-        low = (flat @ _values(S, VIOLATION_SAMPLES)).min(axis=1) + PROOF_TOL * np.abs(flat).max(axis=1)
-        proven = np.flatnonzero(low.reshape(P, R).min(axis=0) < 0.0)
+        proven = np.flatnonzero(SegmentLimits._proven(rows).any(axis=0))
         first = int(proven[0]) if proven.size else R
         if first:
             ok = bernstein_nonnegative(rows[:, :first].reshape(P * first, S)).reshape(P, first).all(axis=0)

@@ -182,3 +182,45 @@ def test_polynomial_plans_rotate_with_the_problem(library: Library) -> None:
         assert rot.T_f == pytest.approx(base.T_f, abs=1e-9)
         for a, b in zip(base.trajectory.sample(t), rot.trajectory.sample(t), strict=True):
             np.testing.assert_allclose(b, a @ R.T, atol=1e-6)
+
+
+def test_scan_batch_gives_the_same_plans(library: Library) -> None:
+    """FindTime's batch proof only skips infeasible scan points: approaches from random starts (cold first
+    steps, then warm ones with a jittering prediction) plan bitwise the same with ``scan_batch`` 0 (each
+    point alone), 3 and the default, OW and TE; the batch did run (its quintics count in ``ruckig_calls``)."""
+    rng = np.random.default_rng(21)
+    for method in ("te", "ow"):
+        planners = [Planner(library, method=method, settings=PlannerSettings(family="polynomial", time_budget=None,
+                                                                             scan_batch=n), strict=True)
+                    for n in (0, 3, PlannerSettings().scan_batch)]
+        extra_calls = 0
+        for _ in range(6):
+            x0, surf0 = follow_state()
+            x0[0:3] += rng.normal(0.0, [0.0, 0.8, 0.4])
+            x0[3:6] += rng.normal(0.0, 0.5, 3)
+            for p in planners:
+                p.reset()
+            x, surf, t = x0, surf0, 0.0
+            for _ in range(40):
+                results = [p.step(t, x, surf) for p in planners]
+                ref = results[0]
+                for res in results[1:]:
+                    assert (res.status, res.T_f, res.k, res.reason) == (ref.status, ref.T_f, ref.k, ref.reason)
+                    if ref.trajectory is not None:
+                        ts = np.linspace(t, ref.trajectory.end_time, 7)
+                        np.testing.assert_array_equal(res.trajectory.sample(ts)[0], ref.trajectory.sample(ts)[0])
+                    extra_calls += res.ruckig_calls != ref.ruckig_calls
+                if ref.trajectory is None or ref.status == PlanStatus.ATTITUDE_STAGE:
+                    break
+                t += 1.0 / 30.0
+                x = ref.trajectory.state_at(t) + rng.normal(0.0, [0.01] * 3 + [0.02] * 3 + [0.1] * 3)
+                p = np.array([0.0, 3.0 * t, 1.2]) + rng.uniform(-0.05, 0.05, 3) * [0, 1, 1]
+                surf = SurfacePrediction(t, p, [0.0, 3.0 + rng.uniform(-0.2, 0.2), 0.0], PHI)
+        assert extra_calls > 0, method
+
+
+def test_scan_batch_setting() -> None:
+    assert PlannerSettings(scan_batch=np.int64(4)).scan_batch == 4
+    for bad in (-1, 2.5, True, "8", 10**6):
+        with pytest.raises(InvalidInputError, match="scan_batch"):
+            PlannerSettings(scan_batch=bad)

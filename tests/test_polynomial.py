@@ -177,26 +177,33 @@ def test_segment_limits_decide_as_brute_force() -> None:
     assert verdicts[True] > 10 and verdicts[False] > 10
 
 
+def _test_limits() -> tuple[VehicleLimits, polynomial.SegmentLimits]:
+    """A vehicle's limits (3 m/s, 8 m/s^2, thrust-to-weight 1.8, 6 rad/s) and their segment limits."""
+    lim = VehicleLimits(max_velocity=(3.0, 3.0, 3.0), max_acceleration=(8.0, 8.0, 8.0),
+                        min_acceleration=(-8.0, -8.0, -GRAVITY), thrust_to_weight=1.8, max_body_rate=6.0)
+    return lim, polynomial.SegmentLimits(lim.max_velocity, lim.min_acceleration, lim.max_acceleration,
+                                         lim.min_height, lim.thrust_to_weight, lim.max_body_rate)
+
+
+def _random_quintic(rng: np.random.Generator, width: float) -> np.ndarray:
+    """A quintic ``(3, 6)`` from a state at 1 m height to a random one in ``width`` s."""
+    x0 = np.concatenate([[0, 0, 1.0], rng.uniform(-2, 2, 3), rng.uniform(-4, 4, 3)])
+    x1 = np.concatenate([rng.uniform(-2, 2, 2), [rng.uniform(0.3, 2.0)], rng.uniform(-2, 2, 3), rng.uniform(-4, 4, 3)])
+    return polynomial.quintic(x0, x1, width)
+
+
 def test_staged_violation_equals_one_batch() -> None:
     """``violation`` decides its limits in stages, skipping rows after one a sample proves negative; the
     answer must be the one-batch decision of all of :meth:`bernstein`'s rows (the first row not certified,
     by name order), on random single and multi-piece segments, many of them near a limit (scaled to touch
     it, where the decision needs deep refinement)."""
     rng = np.random.default_rng(11)
-    lim = VehicleLimits(max_velocity=(3.0, 3.0, 3.0), max_acceleration=(8.0, 8.0, 8.0),
-                        min_acceleration=(-8.0, -8.0, -GRAVITY), thrust_to_weight=1.8, max_body_rate=6.0)
-    limits = polynomial.SegmentLimits(lim.max_velocity, lim.min_acceleration, lim.max_acceleration, lim.min_height,
-                                      lim.thrust_to_weight, lim.max_body_rate)
+    _, limits = _test_limits()
     seen = collections.Counter()
     for trial in range(400):
         P = 1 if trial % 4 else int(rng.integers(2, 4))
-        d = np.empty((P, 3, 6))
         width = rng.uniform(0.2, 2.0, P)
-        for i in range(P):
-            x0 = np.concatenate([[0, 0, 1.0], rng.uniform(-2, 2, 3), rng.uniform(-4, 4, 3)])
-            x1 = np.concatenate([rng.uniform(-2, 2, 2), [rng.uniform(0.3, 2.0)], rng.uniform(-2, 2, 3),
-                                 rng.uniform(-4, 4, 3)])
-            d[i] = polynomial.quintic(x0, x1, width[i])
+        d = np.array([_random_quintic(rng, w) for w in width])
         if trial % 3 == 0:  # scale the motion about its start so that the velocity just touches its bound
             v_peak = max(np.abs(polynomial.taylor_eval(d[i], np.linspace(0, width[i], 2001)[:, None], 1)).max()
                          for i in range(P))
@@ -210,6 +217,41 @@ def test_staged_violation_equals_one_batch() -> None:
         seen[got] += 1
     assert seen[None] > 10 and seen["velocity"] > 10 and seen["acceleration"] > 10 \
         and seen["thrust-to-weight"] + seen["body rate"] > 10, seen
+
+
+
+def test_proven_violated_is_sound_and_decides_most() -> None:
+    """``proven_violated`` in one batch: where it says proven, ``violation`` of that piece alone is not
+    ``None`` (checked against a dense brute-force sample too: the limit is really crossed); and it proves
+    most of the pieces whose velocity, acceleration or ground clearance a dense sample shows crossed by more than
+    1 % (1 cm).
+    A third of the pieces are scaled to just touch the velocity bound (within 1e-10 either side), where an
+    unsound proof would show."""
+    rng = np.random.default_rng(12)
+    lim, limits = _test_limits()
+    vmax, amax = float(lim.max_velocity[0]), float(lim.max_acceleration[0])
+    P = 600
+    width = rng.uniform(0.2, 2.0, P)
+    d = np.array([_random_quintic(rng, w) for w in width])
+    for i in range(P):
+        if i % 3 == 0:
+            tau = np.linspace(0, width[i], 2001)[:, None]
+            peak = np.abs(polynomial.taylor_eval(d[i], tau, 1)).max()
+            d[i, :, 1:] *= vmax / peak * (1.0 + rng.choice([-1e-10, 1e-10]))
+    proven = limits.proven_violated(d, width)
+    crossed = 0
+    for i in range(P):
+        tau = np.linspace(0, width[i], 4001)[:, None]
+        v, a = polynomial.taylor_eval(d[i], tau, 1), polynomial.taylor_eval(d[i], tau, 2)
+        z = polynomial.taylor_eval(d[i], tau, 0)[:, 2]
+        excess = max(np.abs(v).max() / vmax - 1.0, (a / amax).max() - 1.0, -(a / [amax, amax, GRAVITY]).min() - 1.0,
+                     lim.min_height - z.min())
+        if proven[i]:
+            assert limits.violation(d[i:i + 1], width[i:i + 1]) is not None, i
+            assert excess > 0.0, (i, excess)
+        if excess > 0.01:
+            crossed += 1
+    assert crossed > 100 and proven.sum() > 0.9 * crossed, (int(proven.sum()), crossed)
 
 
 def test_polynomial_trajectory_interface() -> None:
