@@ -25,8 +25,8 @@ import sys
 from lodwlib.sim import Scenario
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
 from lodwlib.sim.study.figures import draw_envelope
-from lodwlib.sim.study.px4 import run_envelope, seed_kind
-from lodwlib.sim.study.report import envelope_table
+from lodwlib.sim.study.px4 import run_envelope
+from lodwlib.sim.study.report import envelope_table, seed_text
 
 
 def floats(text: str) -> list[float]:
@@ -54,16 +54,15 @@ def main(argv: list[str] | None = None) -> int:
     env = run_envelope(args.method, cfg.scenario, args.inclinations, args.speeds, args.headings, args.trials,
                        args.seed, plant, jobs=args.jobs, backend=args.backend, scheduler=args.scheduler)
     wall = env["wall_s"]
-    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
-    print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, seed {args.seed} "
-          f"({kind}); wall {wall:.0f} s on {args.jobs} jobs ({args.backend})\n")
+    print(f"## {args.method.upper()} on the {args.plant} plant, {args.trials} paired trials per cell, "
+          f"{seed_text(args.seed)}; wall {wall:.0f} s on {args.jobs} jobs ({args.backend})\n")
     for h, heading in enumerate(args.headings):
         print(f"### heading {heading:g} deg (successes, Wilson 95 %)\n")
         print("\n".join(envelope_table(env, h)))
         print()
     if args.plot:
         draw_envelope(env, args.plot, title=f"{args.method.upper()}, {args.plant} plant, {args.trials} trials per "
-                                            f"cell, seed {args.seed} ({kind})")
+                                            f"cell, {seed_text(args.seed)}")
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"method": args.method, "plant": args.plant, "trials": args.trials, "seed": args.seed,

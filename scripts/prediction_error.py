@@ -37,7 +37,7 @@ from lodwlib import _parallel
 from lodwlib.controller import Stage
 from lodwlib.sim import Scenario, cached_library, make_controller, run_trial
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
-from lodwlib.sim.study.px4 import seed_kind
+from lodwlib.sim.study.report import seed_text
 
 #: The parts of the error, in the order printed.
 PARTS = ("position", "velocity x H", "car vs constant velocity", "total")
@@ -121,8 +121,7 @@ def main(argv: list[str] | None = None) -> int:
                                          scheduler=args.scheduler), key=lambda r: r["index"])
     wall = time.perf_counter() - t0
     got = [r for r in rows if "normal" in r]
-    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
-    print(f"## {args.method}, {args.plant} plant, {args.trials} trials, seed {args.seed} ({kind}); "
+    print(f"## {args.method}, {args.plant} plant, {args.trials} trials, {seed_text(args.seed)}; "
           f"{len(got)} reached the attitude stage, {sum(r['success'] for r in got)} of them succeeded; "
           f"mean horizon {np.mean([r['horizon'] for r in got]):.3f} s; wall {wall:.0f} s\n")
     print("| part | along | std (m) | mean (m) | mean magnitude, failures (m) |")

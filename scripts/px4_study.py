@@ -27,7 +27,8 @@ import sys
 
 from lodwlib.sim import Scenario
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
-from lodwlib.sim.study.px4 import PX4_METHODS, run_comparison, seed_kind
+from lodwlib.sim.study.px4 import PX4_METHODS, run_comparison
+from lodwlib.sim.study.report import seed_text
 
 METHODS = PX4_METHODS
 
@@ -56,11 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     C = run_comparison(methods, sc, args.trials, args.seed, plant, jobs=args.jobs, backend=args.backend,
                        scheduler=args.scheduler)
     wall = C["wall_s"]
-    kind = "development" if seed_kind(args.seed) == "development" else "fresh (reported)"
     extra = f", offboard {sc.offboard_mode}, {sc.trajectory_family}"
     extra += f", config {args.config}" if args.config else ""
-    print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, seed {args.seed} "
-          f"({kind}); wall {wall:.0f} s on {args.jobs} jobs\n")
+    print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, "
+          f"{seed_text(args.seed)}; wall {wall:.0f} s on {args.jobs} jobs\n")
     print("| method | successes | rate | Wilson 95 % | phi_error (rad, mean +- sd) | failures |")
     print("|---|---|---|---|---|---|")
     for m in methods:
