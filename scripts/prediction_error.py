@@ -20,6 +20,14 @@ mean of each part over all trials and the mean magnitude over the failures::
 
     python scripts/prediction_error.py --trials 48 --seed 0 [--method ow+tr] [--config FILE.toml] [--json F]
 
+Which of the estimate's errors cost trials: ``--truth before`` tells the controller the car's true
+state (the oracle's :class:`~lodwlib.sim.world.TruthEstimator`) until the attitude stage and its
+Kalman filter's estimate in it, ``--truth during`` the reverse (detections always reach the filter);
+the success count then says how much the prediction at the stage's entry decides, against what the
+stage could still correct with later detections.  The table is then the error of the prediction the
+stage's entry plan was made with only for ``--truth`` absent (with ``before`` it is the filter's,
+which that plan did not use).
+
 Tune on seeds below 1000, report on fresh ones (``--seed 1000000``).
 """
 
@@ -38,6 +46,8 @@ from lodwlib.controller import Stage
 from lodwlib.sim import Scenario, cached_library, make_controller, run_trial
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
 from lodwlib.sim.study.report import seed_text
+from lodwlib.sim.trial import make_estimator
+from lodwlib.sim.world import TruthEstimator
 
 #: The parts of the error, in the order printed.
 PARTS = ("position", "velocity x H", "car vs constant velocity", "total")
@@ -69,6 +79,33 @@ class Recorder:
         return sp
 
 
+#: ``--truth``: when the controller is told the car's true state instead of its filter's estimate.
+TRUTH = ("before", "during")
+
+
+class SwitchedEstimator:
+    """The method's estimator, with the car's true state in its place before the attitude stage
+    (``when="before"``) or in it (``"during"``), its health too; every detection still reaches the estimator.
+
+    ``stage()`` is the controller's stage (the controller is made after its estimator)."""
+
+    def __init__(self, estimator: Any, truth: TruthEstimator, when: str, stage: Any) -> None:
+        self.estimator, self.truth, self.when, self.stage = estimator, truth, when, stage
+
+    def _source(self) -> Any:
+        during = self.stage() in (Stage.ATTITUDE, Stage.DONE)
+        return self.truth if during == (self.when == "during") else self.estimator
+
+    def update(self, detection: Any) -> bool:
+        return bool(self.estimator.update(detection))
+
+    def healthy(self, t: float) -> bool:
+        return bool(self._source().healthy(t))
+
+    def predict(self, t: float) -> Any:
+        return self._source().predict(t)
+
+
 def truth_at(path: list[tuple[float, np.ndarray, np.ndarray]], t: float) -> np.ndarray:
     """The car's true position (m) at ``t``: interpolated on the recorded path, extrapolated past its end."""
     times = np.array([r[0] for r in path])
@@ -78,11 +115,15 @@ def truth_at(path: list[tuple[float, np.ndarray, np.ndarray]], t: float) -> np.n
     return np.array([np.interp(t, times, pos[:, a]) for a in range(3)])
 
 
-def one_trial(method: str, scenario: Scenario, seed: int, index: int, plant: Any) -> dict[str, Any]:
-    box: dict[str, Recorder] = {}
+def one_trial(method: str, scenario: Scenario, seed: int, index: int, plant: Any,
+              truth: str | None = None) -> dict[str, Any]:
+    box: dict[str, Any] = {}
 
     def factory(sc: Scenario, library: Any, quad: Any, world: Any) -> Recorder:
-        box["r"] = Recorder(make_controller(method, sc, library, quad, world), world)
+        estimator = None if truth is None else SwitchedEstimator(
+            make_estimator(method, sc, world), TruthEstimator(world), truth, lambda: box["c"].stage)
+        box["c"] = make_controller(method, sc, library, quad, world, estimator=estimator)
+        box["r"] = Recorder(box["c"], world)
         return box["r"]
 
     res = run_trial(method, scenario, seed, index, cached_library(None), plant=plant, controller=factory)
@@ -111,18 +152,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", default=None, help="a lodw sim --config TOML file (scenario and plant)")
     ap.add_argument("--backend", default="loky", choices=_parallel.BACKENDS)
     ap.add_argument("--scheduler", default=None)
+    ap.add_argument("--truth", default=None, choices=TRUTH,
+                    help="the car's true state before the attitude stage or during it (a diagnostic)")
     ap.add_argument("--json", dest="json_out", default=None)
     args = ap.parse_args(argv)
     cfg = load_sim_config(args.config) if args.config else SimConfig(Scenario())
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     t0 = time.perf_counter()
-    tasks = [(args.method, cfg.scenario, args.seed, i, plant) for i in range(args.trials)]
+    tasks = [(args.method, cfg.scenario, args.seed, i, plant, args.truth) for i in range(args.trials)]
     rows = sorted(_parallel.parallel_map(one_trial, tasks, jobs=args.jobs, backend=args.backend,
                                          scheduler=args.scheduler), key=lambda r: r["index"])
     wall = time.perf_counter() - t0
     got = [r for r in rows if "normal" in r]
-    print(f"## {args.method}, {args.plant} plant, {args.trials} trials, {seed_text(args.seed)}; "
-          f"{len(got)} reached the attitude stage, {sum(r['success'] for r in got)} of them succeeded; "
+    told = f", the car's true state {args.truth} the attitude stage" if args.truth else ""
+    print(f"## {args.method}{told}, {args.plant} plant, {args.trials} trials, {seed_text(args.seed)}; "
+          f"{sum(r['success'] for r in rows)} succeeded, {len(got)} reached the attitude stage, "
+          f"{sum(r['success'] for r in got)} of them succeeded; "
           f"mean horizon {np.mean([r['horizon'] for r in got]):.3f} s; wall {wall:.0f} s\n")
     print("| part | along | std (m) | mean (m) | mean magnitude, failures (m) |")
     print("|---|---|---|---|---|")
@@ -134,7 +179,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name} | {axis} | {A[:, j].std():.3f} | {A[:, j].mean():+.3f} | {mag} |")
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump({"method": args.method, "seed": args.seed, "trials": args.trials, "config": args.config,
+            json.dump({"method": args.method, "truth": args.truth, "seed": args.seed, "trials": args.trials,
+                       "config": args.config,
                        "parts": PARTS, "rows": rows, "wall_s": wall}, fh, indent=1)
     return 0
 

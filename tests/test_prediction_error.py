@@ -52,3 +52,17 @@ def test_the_recorder_flies_the_methods_trials(tmp_path) -> None:
         for axis in ("normal", "tangent"):
             assert sum(row[axis][:3]) == pytest.approx(row[axis][3], abs=1e-12)
     assert "| total | normal |" in r.stdout
+
+
+@pytest.mark.parametrize("index", [0, 3])
+def test_truth_switches_at_the_attitude_stage(index) -> None:
+    """``--truth during`` flies the method's own approach (the same entry into the attitude stage: the same
+    horizon to the plan's end), ``--truth before`` the oracle's, each up to that entry."""
+    mod = _script()
+    plain = mod.one_trial("ow+tr", Scenario(), 0, index, "sagittal")
+    oracle = mod.one_trial("oracle", Scenario(), 0, index, "sagittal")
+    during = mod.one_trial("ow+tr", Scenario(), 0, index, "sagittal", truth="during")
+    before = mod.one_trial("ow+tr", Scenario(), 0, index, "sagittal", truth="before")
+    assert plain["horizon"] != oracle["horizon"]
+    assert during["horizon"] == plain["horizon"]
+    assert before["horizon"] == oracle["horizon"]

@@ -14,6 +14,7 @@ from lodwlib.constants import GRAVITY
 from lodwlib.controller import Setpoint, Stage
 from lodwlib.sim import PerfectSensors, PlantState, Scenario, StateSensors, TrialLog, make_controller, run_trial
 from lodwlib.sim.plant import SagittalPlant
+from lodwlib.sim.sensors import DetectionQueue
 from lodwlib.sim.world import CarWorld
 
 ALLOWED = ("success", "missed the surface", "hit the ground", "timeout")
@@ -399,3 +400,21 @@ def test_defaults_smoke(library) -> None:
     # the defaults differ from the idealised world (the noise reaches the flight)
     assert run_trial("ow+tr", Scenario(), 0, 0, library).solved_tf != run_trial("ow+tr", Scenario.idealised(), 0, 0,
                                                                                 library).solved_tf
+
+
+def test_detection_queue_schedule() -> None:
+    """Captures at step round(k / (rate dt)), each handed over delay steps later, in capture order: against
+    the schedule written out, with a rate that does not divide the integration rate (30 Hz on 1/400 s)."""
+    dt, rate, delay = 1.0 / 400.0, 30.0, 20
+    queue = DetectionQueue(rate, dt, delay)
+    handed = []
+    for n in range(1201):
+        queue.capture(n, n * dt, lambda t: t)
+        if n % 13 == 0:  # a control period every 13 steps
+            handed += [(n, c) for c in queue.arrived(n)]
+    expected = [round(k * 400.0 / 30.0) for k in range(200) if round(k * 400.0 / 30.0) <= 1200]
+    captured_at = [round(c / dt) for _, c in handed]
+    assert captured_at == [s for s in expected if s + delay <= 1196]  # the last control period: step 1196
+    for n, c in handed:
+        step = round(c / dt)
+        assert step + delay <= n < step + delay + 13  # at the first control period at or after its arrival

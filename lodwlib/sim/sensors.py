@@ -37,7 +37,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import NamedTuple, Protocol
+from collections.abc import Callable
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -45,7 +46,7 @@ from ..attitude import quaternion_product, rotation_quaternion
 from .plant import PlantState
 from .scenario import Scenario
 
-__all__ = ["Measurement", "PerfectSensors", "SensorModel", "StateSensors", "perfect_sensors"]
+__all__ = ["DetectionQueue", "Measurement", "PerfectSensors", "SensorModel", "StateSensors", "perfect_sensors"]
 
 
 class Measurement(NamedTuple):
@@ -148,3 +149,33 @@ class StateSensors:
             q = quaternion_product(q, rotation_quaternion(self.attitude_std * e[9:12]))
             q = q / math.sqrt(float(q @ q))
         return Measurement(p, v, q, st.body_rate, a)
+
+
+class DetectionQueue:
+    """The camera's schedule on the integration grid: captures at ``rate`` Hz (capture ``k`` at step
+    ``round(k / (rate dt))``), each handed over ``delay_steps`` steps after its capture.
+
+    :func:`~lodwlib.sim.trial.run_trial` and the sitl vehicle (:mod:`lodwlib.sim.sitl`) both call
+    :meth:`capture` after every integration step (and once at step 0) and :meth:`arrived` at each
+    control period.
+    """
+
+    def __init__(self, rate: float, dt: float, delay_steps: int) -> None:
+        self._steps_per_capture = 1.0 / (rate * dt)
+        self._delay = int(delay_steps)
+        self._next, self._captured = 0, 0
+        self._queue: deque[tuple[int, Any]] = deque()  # (arrival step, detection)
+
+    def capture(self, n: int, t: float, detect: Callable[[float], Any]) -> None:
+        """The captures due by step ``n`` (time ``t``, s), each made by ``detect(t)``."""
+        while n >= self._next:
+            self._queue.append((n + self._delay, detect(t)))
+            self._captured += 1
+            self._next = int(round(self._captured * self._steps_per_capture))
+
+    def arrived(self, n: int) -> list[Any]:
+        """The detections handed over by step ``n`` that were not yet, in capture order."""
+        out = []
+        while self._queue and self._queue[0][0] <= n:
+            out.append(self._queue.popleft()[1])
+        return out

@@ -124,7 +124,7 @@ from ..mavlink.frames import (
 )
 from .plant import Plant
 from .scenario import Scenario
-from .sensors import Measurement
+from .sensors import DetectionQueue, Measurement
 from .simconfig import SimConfig
 from .trial import judge_step, make_plant, start_pose, trial_parts
 from .world import CarWorld
@@ -671,16 +671,14 @@ class SitlVehicle:
         contact_offset = self.library.spec.scan.contact_offset
         ground = self.library.spec.limits.ground_height
         dt, substeps = sc.dt, sc.substeps
-        steps_per_capture = 1.0 / (sc.detection_rate * dt)
-        detection_delay, compute_delay = sc.steps(sc.detection_latency), sc.steps(sc.compute_delay)
+        camera = DetectionQueue(sc.detection_rate, dt, sc.steps(sc.detection_latency))
+        compute_delay = sc.steps(sc.compute_delay)
         round_trip = 0 if st.realtime else sc.steps(2.0 * st.delay)  # lockstep: on the trial's clock
         acting_delay = 0 if st.realtime else compute_delay + round_trip
         state_every = max(1, int(round(1.0 / (st.state_rate * dt))))
         latency = sc.steps(sc.state_latency)  # the state sensors' delay (StateSensors.delay_steps)
 
         n, t = 0, 0.0
-        next_capture = captured = 0
-        detections: collections.deque[tuple[int, Any]] = collections.deque()
         setpoints: collections.deque[tuple[int, _Command]] = collections.deque()
         flown = _Command(weight, start_attitude, None)  # level hover until the first setpoint acts
         latest = flown
@@ -704,13 +702,6 @@ class SitlVehicle:
                               setpoints=counts["setpoints"], ignored=counts["ignored"], missed=counts["missed"],
                               sent=link.sent, dropped_out=link.dropped_out, dropped_in=link.dropped_in,
                               realtime=st.realtime)
-
-        def capture() -> None:
-            nonlocal next_capture, captured
-            while n >= next_capture:
-                detections.append((n + detection_delay, car.detect(t)))
-                captured += 1
-                next_capture = int(round(captured * steps_per_capture))
 
         def take(msgs: list[Any]) -> list[tuple[_Command, tuple]]:
             """The flyable setpoints among ``msgs`` with their content (the last kept as the fallback); TIMESYNC
@@ -751,7 +742,7 @@ class SitlVehicle:
                 link.send(self._heartbeat(mav, mavlink, offboard))
                 next_heartbeat = now + 1.0
 
-        capture()
+        camera.capture(n, t, car.detect)
         # -- before the first setpoint: the world waits; the vehicle streams its first measurement (run_trial's
         # controller's at t = 0: a bridge holds the yaw of the first attitude it is told)
         still = sensor.measure(t)
@@ -793,9 +784,7 @@ class SitlVehicle:
             # -- a control period at t
             if not first and not st.realtime:
                 meas = sensor.measure(t)
-            arrived = []
-            while detections and detections[0][0] <= n:
-                arrived.append(detections.popleft()[1])
+            arrived = camera.arrived(n)
             if (not offboard and t >= OFFBOARD_AFTER - CLOCK_TOLERANCE
                     and (abs(sc.speed) < sc.slow_speed or abs(car.nominal) >= sc.start_speed_fraction * abs(sc.speed))):
                 offboard, t_start = True, t
@@ -856,7 +845,7 @@ class SitlVehicle:
                 n += 1
                 state = quad.state()
                 sensor.observe(state)
-                capture()
+                camera.capture(n, t, car.detect)
                 verdict, prev_d = judge_step(state, car, prev_d, contact_offset=contact_offset, ground=ground,
                                              inclination=sc.inclination, surface_extent=sc.surface_extent,
                                              time=t - t_start)

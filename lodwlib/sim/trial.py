@@ -10,10 +10,10 @@ flies the returned setpoint (collective thrust and attitude) for ``substeps`` in
   current), which sees the true state after every integration step;
 * **detections**: captured by the world (:meth:`~lodwlib.sim.world.CarWorld.detect`) at
   ``detection_rate`` on the integration grid (capture ``k`` at step ``round(k / (detection_rate
-  dt))``), stamped with their capture time, queued, and handed over at the first control period
-  at least ``detection_latency`` after the capture (all that arrived, in capture order: the last
-  through ``update(detection=...)``, any earlier ones straight into the controller's estimator,
-  as a flight stack's detection callback would);
+  dt))``), stamped with their capture time, queued (:class:`~lodwlib.sim.sensors.DetectionQueue`),
+  and handed over at the first control period at least ``detection_latency`` after the capture
+  (all that arrived, in capture order: the last through ``update(detection=...)``, any earlier
+  ones straight into the controller's estimator, as a flight stack's detection callback would);
 * **the compute delay**: the setpoint computed at a control period ``t`` acts on the plant from
   ``t + compute_delay`` (rounded to the integration step); until then the plant flies the
   previous one (before the first, a level hover at ``m g``).
@@ -53,16 +53,17 @@ from ..constants import GRAVITY
 from ..controller import ControllerSettings, PerchingController, Setpoint, Stage
 from ..dynamics import CANONICAL_HEADING, heading_rotation, rotate_states
 from ..errors import InvalidInputError
-from ..estimator import Detection, SurfaceEstimator
+from ..estimator import SurfaceEstimator
 from ..library import Library
 from ..planner import PlannerSettings, PlanStatus
 from .plant import Plant, PlantState, SagittalPlant, roll_heading_quaternion
 from .scenario import SUCCESS_BOX, Scenario, resolve_method
-from .sensors import Measurement, SensorModel, StateSensors, perfect_sensors
+from .sensors import DetectionQueue, Measurement, SensorModel, StateSensors, perfect_sensors
 from .world import CarWorld, TruthEstimator
 
 __all__ = ["ControllerFactory", "Measurement", "SensorFactory", "TrialLog", "TrialResult", "Verdict", "judge_step",
-           "make_controller", "make_plant", "perfect_sensors", "run_trial", "start_pose", "trial_parts"]
+           "make_controller", "make_estimator", "make_plant", "perfect_sensors", "run_trial", "start_pose",
+           "trial_parts"]
 
 
 @dataclass(frozen=True)
@@ -146,12 +147,22 @@ def make_plant(name: str, rng: np.random.Generator, heading: float = math.pi / 2
     raise InvalidInputError(f"plant must be 'sagittal', 'rotorpy' or 'px4', got {name!r}")
 
 
+def make_estimator(method: str, scenario: Scenario, world: CarWorld) -> Any:
+    """The method's surface estimator: for ``oracle`` the true current surface state
+    (:class:`~lodwlib.sim.world.TruthEstimator` of ``world``), for the others the scenario's Kalman filter
+    of the detections (:class:`~lodwlib.estimator.SurfaceEstimator`)."""
+    if resolve_method(method) == "oracle":
+        return TruthEstimator(world)
+    return SurfaceEstimator(accel_std=scenario.kf_accel_std, position_std=scenario.detect_noise / math.sqrt(3.0))
+
+
 def make_controller(method: str, scenario: Scenario, library: Library, plant: Plant,
-                    world: CarWorld) -> PerchingController:
+                    world: CarWorld, *, estimator: Any = None) -> PerchingController:
     """The trial's controller for ``method`` with the scenario's settings (the default controller factory).
 
     ``oracle`` is OW+TR told the true current surface state (:class:`~lodwlib.sim.world.TruthEstimator`);
-    the others estimate it from the detections with a :class:`~lodwlib.estimator.SurfaceEstimator`.
+    the others estimate it from the detections with a :class:`~lodwlib.estimator.SurfaceEstimator`
+    (:func:`make_estimator`); ``estimator`` replaces the method's (a diagnostic's).
     The observer models the plant's rotor lag (``plant.thrust_time_constant``), a vehicle parameter.
     The timing is what the flight stack knows of itself: the attitude lead is the plant's measured
     attitude delay (:func:`plant_attitude_lag`) unless the scenario sets one, and with
@@ -170,11 +181,10 @@ def make_controller(method: str, scenario: Scenario, library: Library, plant: Pl
         disturbance_time_constant=sc.disturbance_time_constant,
         thrust_time_constant=float(getattr(plant, "thrust_time_constant", 0.0)),
         regulation_bound=sc.regulation_bound, past_contact=sc.past_contact)
+    if estimator is None:
+        estimator = make_estimator(method, sc, world)
     if method == "oracle":
-        estimator: Any = TruthEstimator(world)
         method = "ow+tr"
-    else:
-        estimator = SurfaceEstimator(accel_std=sc.kf_accel_std, position_std=sc.detect_noise / math.sqrt(3.0))
     return PerchingController(plant.mass, library=library, method=method, control_period=sc.period,
                               settings=settings,
                               planner_settings=PlannerSettings(time_budget=None, family=sc.trajectory_family),
@@ -282,26 +292,15 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
     local = heading_rotation(sc.heading).T if sc.heading != CANONICAL_HEADING else None
     # the integration grid: step n is time n dt (t accumulates dt)
     n = 0
-    steps_per_capture = 1.0 / (sc.detection_rate * dt)
-    next_capture, captured = 0, 0
-    detection_delay, compute_delay = sc.steps(sc.detection_latency), sc.steps(sc.compute_delay)
-    detections: collections.deque[tuple[int, Detection]] = collections.deque()  # (arrival step, detection)
+    camera = DetectionQueue(sc.detection_rate, dt, sc.steps(sc.detection_latency))
+    compute_delay = sc.steps(sc.compute_delay)
     setpoints: collections.deque[tuple[int, Setpoint]] = collections.deque()  # (acting from step, setpoint)
     flown = Setpoint(0.0, m * GRAVITY, start_attitude, np.zeros(3), Stage.FOLLOW)  # until the first one acts
 
-    def capture() -> None:  # a detection due at step n
-        nonlocal next_capture, captured
-        while n >= next_capture:
-            detections.append((n + detection_delay, car.detect(t)))
-            captured += 1
-            next_capture = int(round(captured * steps_per_capture))
-
-    capture()
+    camera.capture(n, t, car.detect)
     while True:
         meas = sensor.measure(t)
-        arrived = []
-        while detections and detections[0][0] <= n:
-            arrived.append(detections.popleft()[1])
+        arrived = camera.arrived(n)
         for early in arrived[:-1]:
             ctrl.estimator.update(early)
         detection = arrived[-1] if arrived else None
@@ -343,7 +342,7 @@ def run_trial(method: str, scenario: Scenario, seed: int, index: int, library: L
             n += 1
             st = quad.state()
             sensor.observe(st)
-            capture()
+            camera.capture(n, t, car.detect)
             verdict, prev_d = judge_step(st, car, prev_d, contact_offset=contact_offset, ground=ground,
                                          inclination=phi_s, surface_extent=sc.surface_extent, time=t - t_start)
             if verdict is not None:
