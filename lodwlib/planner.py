@@ -948,22 +948,23 @@ class Planner:
         the ground.  The polynomial family only (:attr:`PlannerSettings.scan_batch`)."""
         assert self._segments is not None
         out: set[float] = set()
-        pieces, widths, owner = [], [], []
-        for i, T_f in enumerate(times):
+        pieces: list[np.ndarray] = []
+        widths: list[float] = []
+        spans: list[tuple[float, int, int]] = []  # (T_f, its first piece, the piece after its last)
+        for T_f in times:
             target = self._target(surface, t + T_f, phi)
             if target[2] < self.limits.min_height:
                 out.add(T_f)
                 continue
             waypoints, ks, _ = self._waypoints(xq, chain, target, T_f)
+            spans.append((T_f, len(pieces), len(pieces) + len(ks)))
             for k in ks:
                 duration = T_f - k * self.segment_time
                 pieces.append(self._quintic(xq, waypoints[k], duration))
                 widths.append(duration)
-                owner.append(i)
         if pieces:
             proven = self._segments.proven_violated(np.array(pieces), np.array(widths))
-            rows = np.array(owner)
-            out.update(times[i] for i in set(owner) if proven[rows == i].all())
+            out.update(T_f for T_f, lo, hi in spans if proven[lo:hi].all())
         return out
 
     def _find_time(self, t: float, xq: np.ndarray, surface: SurfacePrediction,

@@ -24,9 +24,10 @@ Which of the estimate's errors cost trials: ``--truth before`` tells the control
 state (the oracle's :class:`~lodwlib.sim.world.TruthEstimator`) until the attitude stage and its
 Kalman filter's estimate in it, ``--truth during`` the reverse (detections always reach the filter);
 the success count then says how much the prediction at the stage's entry decides, against what the
-stage could still correct with later detections.  The table is then the error of the prediction the
-stage's entry plan was made with only for ``--truth`` absent (with ``before`` it is the filter's,
-which that plan did not use).
+stage could still correct with later detections.  With ``--truth`` the table is not the error of the
+prediction the entry plan used: it is the error of what the controller is told at the entry cycle,
+already in the stage (``before``: the filter's, which that plan did not use; ``during``: the true
+state's, so its position and velocity parts vanish).
 
 Tune on seeds below 1000, report on fresh ones (``--seed 1000000``).
 """
@@ -37,6 +38,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -89,7 +91,7 @@ class SwitchedEstimator:
 
     ``stage()`` is the controller's stage (the controller is made after its estimator)."""
 
-    def __init__(self, estimator: Any, truth: TruthEstimator, when: str, stage: Any) -> None:
+    def __init__(self, estimator: Any, truth: TruthEstimator, when: str, stage: Callable[[], Stage]) -> None:
         self.estimator, self.truth, self.when, self.stage = estimator, truth, when, stage
 
     def _source(self) -> Any:
