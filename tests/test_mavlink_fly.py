@@ -71,8 +71,11 @@ def _fly(library: Library, setup: VehicleSetup | None, **kw: object) -> tuple[B.
 
 
 def _lodw(*args: str, **kw: object) -> subprocess.Popen:
-    """``lodw`` of this tree in a subprocess (from the repository root: ``cli.main``)."""
-    code = "import sys; from cli.main import cli; cli(prog_name='lodw')"
+    """``lodw`` of this tree in a subprocess (from the repository root: ``cli.main``); on POSIX it dumps every
+    thread's stack to its stderr on SIGUSR1 (:func:`_finish` asks for it before killing a hung one)."""
+    code = ("import sys, faulthandler, signal\n"
+            "if hasattr(signal, 'SIGUSR1'): faulthandler.register(signal.SIGUSR1)\n"
+            "from cli.main import cli; cli(prog_name='lodw')")
     return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)  # type: ignore[call-overload]
 
@@ -81,9 +84,16 @@ def _finish(proc: subprocess.Popen, timeout: float = 60.0) -> tuple[int, str, st
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        status = pathlib.Path(f"/proc/{proc.pid}/status")  # Linux: which signals it ignores and catches
+        masks = [ln for ln in status.read_text().splitlines() if ln.startswith(("SigIgn", "SigCgt"))] \
+            if status.exists() else []
+        if hasattr(signal, "SIGUSR1"):  # where it hangs: faulthandler's stacks on its stderr
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f"lodw did not exit within {timeout:g} s; its stderr:\n{err}") from None
+        raise AssertionError(f"lodw did not exit within {timeout:g} s ({'; '.join(masks)}); its stderr:\n{err}") \
+            from None
     return proc.returncode, out, err
 
 
