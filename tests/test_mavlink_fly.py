@@ -72,8 +72,13 @@ def _fly(library: Library, setup: VehicleSetup | None, **kw: object) -> tuple[B.
 
 def _lodw(*args: str, **kw: object) -> subprocess.Popen:
     """``lodw`` of this tree in a subprocess (from the repository root: ``cli.main``); on POSIX it dumps every
-    thread's stack to its stderr on SIGUSR1 (:func:`_finish` asks for it before killing a hung one)."""
+    thread's stack to its stderr on SIGUSR1 (:func:`_finish` asks for it before killing a hung one).
+
+    It starts with Python's own SIGINT handler, as ``lodw`` in a terminal does, whatever this process passed
+    down: a clean-clone run of the suite (started from a background ``nohup sh -c``) handed it SIGINT and
+    SIGQUIT ignored (``SigIgn 0x1001007``), Python keeps an inherited ignore, and Ctrl-C never reached it."""
     code = ("import sys, faulthandler, signal\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
             "if hasattr(signal, 'SIGUSR1'): faulthandler.register(signal.SIGUSR1)\n"
             "from cli.main import cli; cli(prog_name='lodw')")
     return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, stdout=subprocess.PIPE,
@@ -518,8 +523,7 @@ def test_cli_ctrl_c_climbs_then_exits_130() -> None:
     vehicle = FakeVehicle(port, VehicleSetup(), lifetime=60.0)
     # a 1 s stale timeout: in clean-clone runs of the whole suite (never alone) the fake's thread paused, and
     # the default 0.3 s ended this test with "detections stale: no new LANDING_TARGET for 0.31 s" (exit 3).
-    # One run with --stale-timeout 1 --engage-after 100 instead hung 60 s after the SIGINT (cause not seen;
-    # _finish now shows a hung lodw's stderr)
+    # Runs that hung 60 s after the SIGINT had inherited SIGINT ignored (_lodw now restores Python's handler)
     proc = _lodw("fly", "--connect", f"udpin:127.0.0.1:{port}", "--mass", "1", "--hover-thrust", "0.4",
                  "--connect-timeout", "20", "--stale-timeout", "1")
     vehicle.start()
