@@ -41,6 +41,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 LEVEL_TOL_DEG = 3.0
 #: ... and a normalised thrust within this of the hover thrust.
 HOVER_THRUST_TOL = 0.03
+#: Of the states a vehicle sends among garbage datagrams, at least this share reaches the bridge.
+GARBAGE_STATES_KEPT = 0.9
 
 
 @pytest.fixture(scope="module")
@@ -365,16 +367,18 @@ def test_stale_detections_fail_safe(library: Library) -> None:
 
 
 def test_garbage_bytes_are_survived(library: Library) -> None:
-    # a 1 s stale timeout: under a loaded machine (load 4 on 2 cores) the default 0.3 s failed once between
-    # two states, before the state stopped. The fake's garbage (40 random bytes every 2 ms) starts frames that
-    # swallow the datagrams behind them: measured, 19 of 40 heartbeats (2 Hz) arrive, with gaps up to 3 s,
-    # so a 3 s connect timeout failed in CI ("no HEARTBEAT"); 10 s (the bridge's default) and a state that
-    # stops 8 s after the vehicle starts leave the connect >= 12 heartbeats (all lost: p ~ 2e-4) and the
-    # loop more than 30 cycles
-    res, vehicle = _fly(library, VehicleSetup(garbage=True, stop_state_after=8.0), stale_timeout=1.0,
-                        connect_timeout=10.0)
+    # The fake interleaves a datagram of 40 random bytes every 2 ms. Such a datagram often starts a long frame;
+    # pymavlink's stream parser then took the next datagrams into it, and half the states and heartbeats were
+    # lost (measured before lodwlib.mavlink.link: 178-195 of 400 states, 11-13 heartbeats; after: 400 and
+    # 18-19). Each datagram is now parsed on its own, so only the garbage is lost: nearly every state of the
+    # 8 s (50 Hz) reaches the bridge (the first few may go before it listens). A 1 s stale timeout: a loaded
+    # machine (load 4 on 2 cores) once starved the default 0.3 s between two states.
+    setup = VehicleSetup(garbage=True, stop_state_after=8.0)
+    res, vehicle = _fly(library, setup, stale_timeout=1.0, connect_timeout=10.0)
     assert res.exit_code == B.EXIT_FAILSAFE and res.reason.startswith("vehicle state stale"), res.reason
     assert res.counts.get("bad_data", 0) > 0 and len(res.samples["stage"]) > 30
+    sent = setup.state_rate * setup.stop_state_after
+    assert res.counts.get("LOCAL_POSITION_NED", 0) >= GARBAGE_STATES_KEPT * sent, res.counts
 
 
 class _ContactOnEngage:

@@ -4,7 +4,9 @@ bridge and a MAVLink test vehicle.
 :mod:`lodwlib.mavlink.frames` is pure numpy (no pymavlink): lodwlib works in ENU / FLU with
 scalar-last quaternions, MAVLink in NED / FRD with scalar-first ones; that module is the one
 place that converts.  :mod:`lodwlib.mavlink.clock` maps the vehicle's clock to the bridge's (pure);
-:mod:`lodwlib.mavlink.bridge` is ``lodw fly`` (it imports pymavlink only when it opens a link).  See
+:mod:`lodwlib.mavlink.link` reads a link one UDP datagram at a time (pymavlink's stream parser lets
+garbage swallow the datagrams behind it); :mod:`lodwlib.mavlink.bridge` is ``lodw fly`` (both import
+pymavlink only when they read or open a link).  See
 ``docs/mavlink.md``.
 """
 

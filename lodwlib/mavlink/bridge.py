@@ -47,8 +47,9 @@ local clock's rate (:attr:`FlyResult.clock_rate` reports the measured rate; give
 explicitly against a lockstep simulation).
 
 Everything the vehicle sends is parsed with ``robust_parsing`` (garbage becomes BAD_DATA and is
-counted), messages of other system ids are counted and ignored, and a failing read is counted:
-none raises.
+counted; on UDP each datagram is parsed on its own, :func:`lodwlib.mavlink.link.read_messages`, so
+garbage cannot swallow the datagrams behind it), messages of other system ids are counted and
+ignored, and a failing read is counted: none raises.
 """
 
 from __future__ import annotations
@@ -87,6 +88,7 @@ from .frames import (
     quaternion_enu_to_ned,
     quaternion_ned_to_enu,
 )
+from .link import read_messages
 
 __all__ = [
     "ATTITUDE_MODE_MASK", "COMPUTE_SLACK", "EXIT_FAILSAFE", "EXIT_INTERRUPTED", "EXIT_OK", "Bridge", "FlyResult",
@@ -809,26 +811,29 @@ class Bridge:
             self._read()
 
     def _read(self) -> None:
-        for _ in range(MAX_MESSAGES_PER_POLL):
+        read = 0
+        while read < MAX_MESSAGES_PER_POLL:
             try:
-                msg = self.conn.recv_msg()
+                msgs = read_messages(self.conn)
             except KeyboardInterrupt:
                 raise
             except Exception as exc:  # noqa: BLE001 - whatever a broken link or garbage raises
                 self.counts["read_errors"] += 1
                 log.debug("read failed: %s", exc)
                 return
-            if msg is None:
+            if not msgs:
                 return
-            try:
-                self._handle(msg, self.now())
-            except KeyboardInterrupt:
-                raise
-            except _Stop:
-                raise
-            except Exception as exc:  # noqa: BLE001 - a malformed message is counted, never raised
-                self.counts["bad_messages"] += 1
-                log.debug("bad message %r: %s", msg, exc)
+            read += len(msgs)
+            for msg in msgs:
+                try:
+                    self._handle(msg, self.now())
+                except KeyboardInterrupt:
+                    raise
+                except _Stop:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a malformed message is counted, never raised
+                    self.counts["bad_messages"] += 1
+                    log.debug("bad message %r: %s", msg, exc)
 
     def _handle(self, msg: Any, now: float) -> None:
         kind = msg.get_type()

@@ -122,6 +122,7 @@ from ..mavlink.frames import (
     quaternion_enu_to_ned,
     quaternion_ned_to_enu,
 )
+from ..mavlink.link import read_messages
 from .plant import Plant
 from .scenario import Scenario
 from .sensors import DetectionQueue, Measurement
@@ -513,17 +514,18 @@ class _Link:
             self._write(self.out.popleft()[1])
         while True:
             try:
-                msg = self.conn.recv_match(blocking=False)
+                msgs = read_messages(self.conn)
             except Exception:  # noqa: BLE001 - garbage on the wire is the link's problem, not the vehicle's
-                msg = None
-            if msg is None:
+                msgs = []
+            if not msgs:
                 break
-            if msg.get_type() == "BAD_DATA":
-                continue
-            if self._lost():
-                self.dropped_in += 1
-                continue
-            self.inbox.append((now + self.st.delay, msg))
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                if self._lost():
+                    self.dropped_in += 1
+                    continue
+                self.inbox.append((now + self.st.delay, msg))
 
     def receive(self) -> list[Any]:
         """The received messages due now (held ``delay`` since they arrived)."""
