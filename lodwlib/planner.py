@@ -830,7 +830,7 @@ class Planner:
         dz, dvz, T = float(d[2]), float(dv[2]), self.segment_time
         floor = self.limits.min_height
         if max(abs(float(da[0])), abs(float(da[1])), abs(float(da[2]))) > ACCEL_SHIFT_TOL:
-            if np.any(chain.acc_hi_upto[k - 1] + da > self._amax) or np.any(chain.acc_lo_upto[k - 1] + da < self._amin):
+            if (chain.acc_hi_upto[k - 1] + da > self._amax).any() or (chain.acc_lo_upto[k - 1] + da < self._amin).any():
                 return False
             if chain.velocity is not None:
                 if not self._shifted_velocity_ok(chain.velocity[:k], dv, da):
@@ -840,7 +840,7 @@ class Planner:
                 axis = rows[:, 0].astype(np.intp)
                 v_lo, v_hi, _, _ = phase_extrema(rows, dv[axis] - rows[:, 5] * da[axis], da[axis], per_row=True)
                 vmax = self._vmax[axis]
-                if np.any(v_hi > vmax) or np.any(v_lo < -vmax):
+                if (v_hi > vmax).any() or (v_lo < -vmax).any():
                     return False
             daz = float(da[2])
             for i, z in enumerate(chain.z_lo[:k]):
@@ -851,7 +851,7 @@ class Planner:
                 if z + dz + min(lows) < floor:
                     return False
             return True
-        if np.any(chain.vel_hi_upto[k - 1] + dv > self._vmax) or np.any(chain.vel_lo_upto[k - 1] + dv < -self._vmax):
+        if (chain.vel_hi_upto[k - 1] + dv > self._vmax).any() or (chain.vel_lo_upto[k - 1] + dv < -self._vmax).any():
             return False
         return all(z + dz - max(i * T * dvz, (i + 1) * T * dvz) >= floor for i, z in enumerate(chain.z_lo[:k]))
 

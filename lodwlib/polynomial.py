@@ -275,13 +275,16 @@ def bernstein_nonnegative(b: np.ndarray) -> np.ndarray:
     there: ``(n,)`` bool, decided conservatively.
 
     ``True`` only where certified (all coefficients ``>= 0``, on the interval or on every child
-    interval); ``False`` where a value (a child's end coefficient) is negative, or where
+    interval); ``False`` where a coefficient is NaN, where a value (a child's end coefficient) is negative, or where
     :data:`MAX_ROUNDS` splits (or :data:`MAX_INTERVALS`) left an interval undecided (a polynomial
     that touches zero).  The first split looks at :data:`FIRST_SPLIT` children at once.
     """
     n, m1 = b.shape
-    ok = ~((b[:, 0] < 0.0) | (b[:, -1] < 0.0))
-    todo = ok & (b.min(axis=1) < 0.0)
+    low = b.min(axis=1)
+    if not n or float(low.min()) >= 0.0:  # every coefficient >= 0 (a NaN takes the long way)
+        return np.ones(n, dtype=bool)
+    ok = ~((b[:, 0] < 0.0) | (b[:, -1] < 0.0) | np.isnan(low))  # a NaN coefficient certifies nothing
+    todo = ok & (low < 0.0)
     if not todo.any():
         return ok
     ch = (b[todo] @ _split(m1, FIRST_SPLIT)).reshape(-1, m1)
@@ -479,8 +482,9 @@ class SegmentLimits:
     def _inputs(self, d: np.ndarray, width: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``x = [d, 1]`` ``(P, n)`` and the widths ``(P, 1)`` of pieces ``d`` ``(P, 3, D+1)``."""
         P = d.shape[0]
-        x = np.ones((P, self._n))
+        x = np.empty((P, self._n))
         x[:, :-1] = d.reshape(P, -1)
+        x[:, -1] = 1.0
         return x, np.asarray(width, dtype=np.float64)[:, None]
 
     def _linear_rows(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -586,6 +590,8 @@ class SegmentLimits:
         The rows are evaluated at :data:`VIOLATION_SAMPLES` points per piece first (:meth:`_proven`);
         only the rows before the first one proven violated on some piece are decided."""
         P, R, S = rows.shape
+        if not rows.size or float(rows.min()) >= 0.0:  # every coefficient >= 0: certified, no sample negative
+            return None
         proven = np.flatnonzero(SegmentLimits._proven(rows).any(axis=0))
         first = int(proven[0]) if proven.size else R
         if first:

@@ -177,6 +177,29 @@ def test_segment_limits_decide_as_brute_force() -> None:
     assert verdicts[True] > 10 and verdicts[False] > 10
 
 
+def test_bernstein_nonnegative_against_dense_sampling() -> None:
+    """Certified rows are nonnegative on a dense grid, rows negative there are never certified, and one batch
+    answers as each row alone (rows all of whose coefficients are >= 0 take a shortcut: it must not leak to
+    the others); a NaN row is not certified, an empty batch is empty."""
+    rng = np.random.default_rng(12)
+    m = 7
+    k = np.arange(m + 1)
+    tau = np.linspace(0.0, 1.0, 4001)[:, None]
+    basis = np.array([math.comb(m, i) for i in k]) * tau**k * (1.0 - tau) ** (m - k)  # (samples, m+1)
+    rows = rng.normal(size=(300, m + 1)) + rng.uniform(0.0, 3.0, size=(300, 1))
+    rows[::5] = np.abs(rows[::5])  # every coefficient >= 0
+    got = polynomial.bernstein_nonnegative(rows)
+    dense = (basis @ rows.T).min(axis=0)
+    assert np.all(dense[got] >= -1e-12) and not np.any(got[dense < -1e-9])
+    assert got[::5].all() and 20 < got.sum() < 290
+    alone = np.array([polynomial.bernstein_nonnegative(r[None])[0] for r in rows])
+    assert np.array_equal(alone, got)
+    nan = rows[:3].copy()
+    nan[1, 3] = np.nan
+    assert polynomial.bernstein_nonnegative(np.abs(nan)).tolist() == [True, False, True]
+    assert polynomial.bernstein_nonnegative(np.empty((0, m + 1))).shape == (0,)
+
+
 def _test_limits() -> tuple[VehicleLimits, polynomial.SegmentLimits]:
     """A vehicle's limits (3 m/s, 8 m/s^2, thrust-to-weight 1.8, 6 rad/s) and their segment limits."""
     lim = VehicleLimits(max_velocity=(3.0, 3.0, 3.0), max_acceleration=(8.0, 8.0, 8.0),
