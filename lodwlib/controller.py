@@ -67,7 +67,7 @@ from .attitude import (
 )
 from .config import SettingsBase, VehicleLimits
 from .constants import GRAVITY
-from .dynamics import heading_rotation, yaw_matrix
+from .dynamics import heading_rotation, transition_matrix, yaw_matrix
 from .errors import InvalidInputError
 from .estimator import SurfaceEstimator
 from .library import Library
@@ -189,6 +189,12 @@ class ControllerSettings(SettingsBase):
         contact (or ``contact_grace``); ``"hold"`` (before issue 12), the plan's end thrust and
         attitude, which along the surface normal brake the approach, so a surface later than
         predicted is never reached.
+    stage_kp, stage_kd : 1/s^2, 1/s
+        The attitude stage's position feedback through the thrust: the frozen plan is moved
+        (Property 2) to the perching state of the surface as the estimator predicts it now, and
+        ``stage_kp`` times the position error plus ``stage_kd`` times the velocity error to it,
+        projected on the body axis, is added to the stage's thrust (``m`` times it) until the plan's
+        end.  The attitude stays the frozen plan's.  Both 0: the paper's open loop.
     """
 
     follow_behind: float = 3.0
@@ -212,6 +218,8 @@ class ControllerSettings(SettingsBase):
     output: str = "attitude"
     attitude_gain: float = 6.5
     past_contact: str = "coast"
+    stage_kp: float = 8.0
+    stage_kd: float = 4.0
 
     _table: ClassVar[str] = "controller"
 
@@ -225,7 +233,8 @@ class ControllerSettings(SettingsBase):
                          ("attitude_gain", 1e3)):
             s(self, name, as_positive_float(getattr(self, name), name, hi))
         for name, hi in (("attitude_lead", 1.0), ("thrust_time_constant", 1.0), ("contact_grace", 10.0),
-                         ("abort_climb_accel", 10.0), ("state_latency", 1.0), ("actuation_delay", 1.0)):
+                         ("abort_climb_accel", 10.0), ("state_latency", 1.0), ("actuation_delay", 1.0),
+                         ("stage_kp", 1e4), ("stage_kd", 1e3)):
             s(self, name, as_finite_float(getattr(self, name), name, 0.0, hi))
         if self.yaw_mode not in ("hold", "face"):
             raise InvalidInputError(f"yaw_mode must be 'hold' or 'face', got {self.yaw_mode!r}")
@@ -665,10 +674,25 @@ class PerchingController:
         # not regulate (no horizon, empty bounds, ...: its f_o = 0 would drop the estimate)
         if self.thrust_stage == "at+d" or (self.thrust_stage == "tr" and cmd.status != RegulatorStatus.REGULATED):
             thrust = max(0.0, thrust - self.mass * float(disturbance @ body_axis(q)))
-        if self.settings.past_contact == "coast" and t >= traj.end_time:
+        if t < traj.end_time:
+            thrust += self.mass * float(self._stage_feedback(t, p, v, surface, traj) @ body_axis(q))
+        elif self.settings.past_contact == "coast":
             thrust = self._coast_thrust(t, q, surface, disturbance)
         return self._command(t, a, Stage.ATTITUDE, "attitude stage" if res is None else res.reason, res, jerk=j,
                              thrust=thrust, thrust_command=cmd, yaw=self._yaw_for(surface))
+
+    def _stage_feedback(self, t: float, p: np.ndarray, v: np.ndarray, surface: SurfacePrediction,
+                        traj: Any) -> np.ndarray:
+        """The attitude stage's feedback acceleration (m/s^2, world; ``stage_kp``, ``stage_kd``): the error to
+        the frozen plan ``traj`` moved by Property 2 (``exp(-A s) d``, ``s`` the time left) by ``d``, the
+        perching state of the surface predicted now minus the plan's end state."""
+        st = self.settings
+        if st.stage_kp == 0.0 and st.stage_kd == 0.0:
+            return np.zeros(3)
+        end = traj.end_time
+        d = self.planner.terminal_state(surface, end) - traj.end_state
+        ref = traj.state_at(t) + transition_matrix(t - end) @ d
+        return st.stage_kp * (ref[0:3] - p) + st.stage_kd * (ref[3:6] - v)
 
     def _coast_thrust(self, t: float, q: np.ndarray, surface: SurfacePrediction, disturbance: np.ndarray) -> float:
         """Past the planned contact: the thrust (N) whose component along the surface's normal cancels gravity's

@@ -876,6 +876,12 @@ class Planner:
                 return False
         return True
 
+    def terminal_state(self, surface: SurfacePrediction, t: float) -> np.ndarray:
+        """Eq. (1): the perching state ``[p, v, a]`` ``(9,)`` (m, m/s, m/s^2) for ``surface`` as predicted at
+        absolute time ``t`` (s), in the frame ``surface`` is given in (the planner's target for a plan
+        ending at ``t``)."""
+        return self._target(surface, float(t), surface.inclination)
+
     # ------------------------------------------------------------------ FindTime
     def _target(self, surface: SurfacePrediction, t: float, phi: float) -> np.ndarray:
         """Eq. (1) for the surface predicted at absolute time ``t`` (in the surface's own frame)."""

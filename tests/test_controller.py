@@ -355,11 +355,13 @@ def same_setpoint(a, b):
 
 def test_tr_paper_is_tr_without_the_disturbance_term(library):
     """With a zero estimate ow+tr and ow+tr-paper give identical setpoints; with a nonzero one they
-    differ, and only in the attitude stage (the tracking subtracts the estimate for both)."""
+    differ, and only in the attitude stage (the tracking subtracts the estimate for both).  The attitude
+    stage's position feedback is off: here it drives both regulators to their bound."""
+    open_loop = ControllerSettings(stage_kp=0.0, stage_kd=0.0)
     for sa, sb, _ in paired_flight(library, "ow+tr", "ow+tr-paper", [0.0, 0.0, 0.0]):
         assert same_setpoint(sa, sb)
     d = [0.0, -0.8, 0.4]
-    pairs = paired_flight(library, "ow+tr", "ow+tr-paper", d)
+    pairs = paired_flight(library, "ow+tr", "ow+tr-paper", d, settings_a=open_loop, settings_b=open_loop)
     for sa, sb, _ in pairs:
         if sa.stage != Stage.ATTITUDE:
             assert same_setpoint(sa, sb)
@@ -507,3 +509,62 @@ def test_past_the_planned_contact_the_approach_coasts(library, method):
     assert after > 0
     with pytest.raises(InvalidInputError, match="past_contact"):
         ControllerSettings(past_contact="brake")
+
+
+def _stage_flight(library, jump: float) -> list[float]:
+    """Controller ``a`` (the defaults) and ``b`` (``stage_kp = stage_kd = 0``: the paper's open loop) get the same
+    inputs; the detections move ``jump`` m along the surface's outward normal once ``a`` is in the attitude
+    stage.  Checks every cycle: before the stage the setpoints are equal; in it, until the plan's end, the
+    attitude is equal and the thrust differs by ``m (kp e_p + kd e_v) . b3``, the error to the frozen plan
+    moved by Property 2 (``d_p - s d_v + s^2/2 d_a``, written out here) to eq. (1)'s state for the surface
+    predicted now.  Returns those cycles' thrust differences ``a - b`` (N)."""
+    mass = 1.2
+    ps = PlannerSettings(time_budget=None, family="polynomial")
+    st = ControllerSettings()
+    ca = PerchingController(mass, library=library, planner_settings=ps, observer=FixedObserver([0.0, 0.0, 0.0]))
+    cb = PerchingController(mass, library=library, planner_settings=ps, observer=FixedObserver([0.0, 0.0, 0.0]),
+                            settings=ControllerSettings(stage_kp=0.0, stage_kd=0.0))
+    p0, vel, n = np.array([0.0, 0.0, 1.2]), np.array([0.0, 3.0, 0.0]), canonical_normal()
+    quad = PointMass(p0 + [0.0, -3.0, 1.0], vel)
+    t, dt, plan, diffs = 0.0, 1.0 / 30.0, None, []
+    while t < 6.0:
+        moved = jump if ca.stage == Stage.ATTITUDE else 0.0
+        det = Detection(t, p0 + vel * t + moved * n, n)
+        if abs(t - 0.5) < 0.5 * dt:
+            ca.engage(t)
+            cb.engage(t)
+        q, p, v = quad.q.copy(), quad.p.copy(), quad.v.copy()
+        sa = ca.update(t, p, v, q, det, acceleration=quad.a)
+        sb = cb.update(t, p, v, q, det, acceleration=quad.a)
+        if sa.stage == Stage.ATTITUDE and sa.plan is not None:
+            plan = sa.plan.trajectory  # the plan the stage freezes
+        if plan is None or sa.stage != Stage.ATTITUDE:
+            assert same_setpoint(sa, sb)
+        elif t < plan.end_time:
+            assert np.array_equal(sa.attitude, sb.attitude)
+            end, s = plan.end_time, plan.end_time - t
+            dx = ca.planner.terminal_state(ca.estimator.predict(t), end) - plan.end_state
+            dp, dv, da = dx[0:3], dx[3:6], dx[6:9]
+            p_ref, v_ref, _, _ = plan.sample(t)
+            e_p, e_v = p_ref + dp - s * dv + 0.5 * s * s * da - p, v_ref + dv - s * da - v
+            expected = sb.thrust + mass * float((st.stage_kp * e_p + st.stage_kd * e_v) @ body_axis(q))
+            assert sa.thrust == pytest.approx(min(max(expected, 0.0), ca.max_thrust), rel=1e-9, abs=1e-9)
+            diffs.append(sa.thrust - sb.thrust)
+        if sa.stage in (Stage.DONE, Stage.ABORT):
+            break
+        quad.apply(sa, mass, dt)
+        t += dt
+    return diffs
+
+
+def test_the_attitude_stage_tracks_the_plan_moved_to_the_predicted_contact(library):
+    """``stage_kp``, ``stage_kd`` (:func:`_stage_flight` checks the thrust each cycle).  A surface detected 8 cm
+    nearer (along its outward normal) once the stage has begun asks for more thrust than the same flight
+    without the jump: the thrust, which points away from the surface, brakes the vehicle for it."""
+    still, jumped = _stage_flight(library, 0.0), _stage_flight(library, 0.08)
+    assert len(still) >= 3 and len(jumped) >= 3
+    assert still[0] == jumped[0]  # the entry cycle plans before any moved detection arrives
+    m = min(len(still), len(jumped))
+    assert sum(jumped[1:m]) > sum(still[1:m])
+    with pytest.raises(InvalidInputError, match="stage_kp"):
+        ControllerSettings(stage_kp=-1.0)

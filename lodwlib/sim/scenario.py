@@ -165,6 +165,10 @@ class Scenario(SettingsBase):
         The controller's attitude stage past the plan's end without a contact
         (``ControllerSettings.past_contact``): ``"coast"`` keeps the speed towards the surface,
         ``"hold"`` (the ablation, before issue 12) the plan's braking end thrust.
+    stage_kp, stage_kd : 1/s^2, 1/s
+        The attitude stage's position feedback through the thrust towards the frozen plan moved to
+        the contact predicted now (``ControllerSettings.stage_kp``, ``stage_kd``); both 0: the
+        paper's open-loop stage (the ablation).
     regulation_bound : -
         ``f_o`` of thrust regulation in ``[-b, b] m g``.
     offboard_mode : {"attitude", "rate"}
@@ -215,6 +219,8 @@ class Scenario(SettingsBase):
     disturbance_time_constant: float = 0.1
     regulation_bound: float = 0.3
     past_contact: str = "coast"
+    stage_kp: float = 8.0
+    stage_kd: float = 4.0
     trajectory_family: str = "polynomial"
     offboard_mode: str = "attitude"
 
@@ -247,6 +253,8 @@ class Scenario(SettingsBase):
         if self.attitude_lead is not None:
             s(self, "attitude_lead", as_finite_float(self.attitude_lead, "attitude_lead", 0.0, 1.0))
         s(self, "regulation_bound", as_positive_float(self.regulation_bound, "regulation_bound", 1.0))
+        s(self, "stage_kp", as_finite_float(self.stage_kp, "stage_kp", 0.0, 1e4))
+        s(self, "stage_kd", as_finite_float(self.stage_kd, "stage_kd", 0.0, 1e3))
         if self.past_contact not in PAST_CONTACT:
             raise InvalidInputError(f"past_contact must be one of {list(PAST_CONTACT)}, got {self.past_contact!r}")
         s(self, "hover_thrust_error", as_finite_float(self.hover_thrust_error, "hover_thrust_error", 0.0, 0.99))

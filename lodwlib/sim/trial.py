@@ -180,7 +180,8 @@ def make_controller(method: str, scenario: Scenario, library: Library, plant: Pl
         actuation_delay=sc.steps(sc.compute_delay) * sc.dt if known else 0.0,
         disturbance_time_constant=sc.disturbance_time_constant,
         thrust_time_constant=float(getattr(plant, "thrust_time_constant", 0.0)),
-        regulation_bound=sc.regulation_bound, past_contact=sc.past_contact)
+        regulation_bound=sc.regulation_bound, past_contact=sc.past_contact,
+        stage_kp=sc.stage_kp, stage_kd=sc.stage_kd)
     if estimator is None:
         estimator = make_estimator(method, sc, world)
     if method == "oracle":

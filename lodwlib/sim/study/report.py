@@ -401,7 +401,8 @@ def render_markdown(R: Mapping[str, Any]) -> str:
         envc = (len(cfg["envelope_inclinations"]) * len(cfg["envelope_speeds"]) * len(cfg["envelope_headings"]))
         add(f"Sizes of the px4 part: {cfg['px4_trials']} paired trials per method at the paper's conditions "
             f"({', '.join(cfg['px4_methods'])}) and in its ablations (hold: "
-            f"{', '.join(cfg['px4_hold_methods']) or '-'}; ruckig: {', '.join(cfg['px4_ruckig_methods']) or '-'}); "
+            f"{', '.join(cfg['px4_hold_methods']) or '-'}; ruckig: {', '.join(cfg['px4_ruckig_methods']) or '-'}; "
+            f"open-loop stage: {', '.join(cfg.get('px4_open_methods', ())) or '-'}); "
             f"headwind {cfg['px4_wind_trials'] or 'skipped'} "
             f"({', '.join(cfg['px4_wind_methods'])}); 3.5 m/s into 60 deg {cfg['px4_fast_trials'] or 'skipped'} "
             f"({', '.join(cfg['px4_fast_methods'])}); envelope {envc} cells x {cfg['envelope_trials']} trials "

@@ -130,6 +130,8 @@ PX4_BLOCKS: tuple[tuple[str, str, dict[str, Any], str, str], ...] = (
      {"past_contact": "hold"}, "px4_hold_methods", "px4_trials"),
     ("ruckig", "ablation: ruckig's jerk-limited segments (`trajectory_family = \"ruckig\"`)",
      {"trajectory_family": "ruckig"}, "px4_ruckig_methods", "px4_trials"),
+    ("open", "ablation: the attitude stage open loop in position, as the paper's (`stage_kp = stage_kd = 0`)",
+     {"stage_kp": 0.0, "stage_kd": 0.0}, "px4_open_methods", "px4_trials"),
     ("headwind", "2 m/s headwind with gusts (`Scenario(wind=2.0)`)", {"wind": 2.0}, "px4_wind_methods",
      "px4_wind_trials"),
     ("fast", "3.5 m/s into 60 deg (`Scenario(speed=3.5, inclination_deg=60.0)`, examples/sim_fast_60deg.toml)",
@@ -195,7 +197,7 @@ class StudyConfig:
     px4_trials : int
         Paired trials per method of the px4 headline (``Scenario()``, the realistic world, on the
         px4 plant) and of its ablations (:data:`PX4_BLOCKS`).
-    px4_methods, px4_hold_methods, px4_ruckig_methods : tuple of str
+    px4_methods, px4_hold_methods, px4_ruckig_methods, px4_open_methods : tuple of str
         Methods of the headline and of its ablations (an empty tuple skips an ablation).
     px4_wind_trials : int
         Trials per method in the 2 m/s headwind.
@@ -241,6 +243,7 @@ class StudyConfig:
     px4_methods: tuple = ("ow+tr", "ow+at", "te+at", "ow+at+d", "ow+tr-paper")
     px4_hold_methods: tuple = ("ow+tr", "ow+at", "te+at")
     px4_ruckig_methods: tuple = ("ow+tr", "te+at")
+    px4_open_methods: tuple = ("ow+tr", "ow+at", "te+at")
     px4_wind_trials: int = 60
     px4_wind_methods: tuple = ("ow+tr", "ow+at+d", "te+at")
     px4_fast_trials: int = 100
@@ -260,7 +263,8 @@ class StudyConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise InvalidInputError(f"{name} must be an integer >= {lo}, got {v!r}")
         for name in ("methods", "rotorpy_methods", "diag_methods", "heading_methods", "px4_methods",
-                     "px4_hold_methods", "px4_ruckig_methods", "px4_wind_methods", "px4_fast_methods"):
+                     "px4_hold_methods", "px4_ruckig_methods", "px4_open_methods", "px4_wind_methods",
+                     "px4_fast_methods"):
             if isinstance(getattr(self, name), str):
                 raise InvalidInputError(f"{name} must be a sequence of methods, got {getattr(self, name)!r}")
             object.__setattr__(self, name, tuple(getattr(self, name)))
@@ -312,8 +316,8 @@ PRESETS: dict[str, dict[str, Any]] = {
                   rotorpy_trials=1, rotorpy_methods=("ow+tr",), rotorpy_winds=(0.0,), sensitivity_trials=2,
                   diag_trials=2, diag_methods=("ow+tr", "ow+at"), plant_diag_trials=1, rotorpy_diag_trials=0,
                   px4_trials=1, px4_methods=("ow+tr", "ow+at", "te+at"), px4_hold_methods=(),
-                  px4_ruckig_methods=("ow+tr",), px4_wind_trials=0, px4_fast_trials=0, envelope_trials=1,
-                  envelope_inclinations=(55.0, 70.0),
+                  px4_ruckig_methods=("ow+tr",), px4_open_methods=(), px4_wind_trials=0, px4_fast_trials=0,
+                  envelope_trials=1, envelope_inclinations=(55.0, 70.0),
                   envelope_speeds=(3.0,), envelope_headings=(90.0,)),
 }
 
