@@ -291,8 +291,9 @@ class Scenario(SettingsBase):
 
         No slowly varying speed error, no bumps, no state noise, no latency or compute delay,
         detections every control period (``detection_rate = rate``); every other field its
-        default.  With ``attitude_lead=0.07`` (the value tuned before the lead was derived from
-        the plant) its trials are bitwise those of lodwlib before these models existed.
+        default.  At commit ``5675808``, with ``attitude_lead=0.07`` (the value tuned before the lead
+        was derived from the plant), its trials were bitwise those of lodwlib before these models
+        existed; defaults changed since (the polynomial family, ``past_contact``, ``stage_kp``).
         ``changes`` override any field (the idealised ones too).
         """
         ideal: dict[str, Any] = {"fluct_std": 0.0, "bump_std": 0.0, "position_noise": 0.0, "velocity_noise": 0.0,
