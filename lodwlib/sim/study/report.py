@@ -55,6 +55,16 @@ def seed_text(seed: int) -> str:
     return f"seed {seed}: neither a development seed (< 1000, tuned on) nor a fresh one (>= 10^6)"
 
 
+def _stage_feedback_text(sc: dict[str, Any]) -> str:
+    """The attitude stage's position feedback of a recorded scenario, for the report's prose."""
+    if "stage_kp" not in sc:
+        return "the attitude stage's position feedback not recorded"
+    if sc["stage_kp"] == 0.0 and sc["stage_kd"] == 0.0:
+        return "the attitude stage open loop in position (`stage_kp = stage_kd = 0`)"
+    return (f"the attitude stage's position feedback `stage_kp = {sc['stage_kp']:g}`, `stage_kd = {sc['stage_kd']:g}` "
+            "(`docs/controller.md`)")
+
+
 def fmt(x: Any, nd: int = 2) -> str:
     """``x`` with ``nd`` decimals, ``-`` for None or a non-finite value."""
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
@@ -205,7 +215,8 @@ def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
          f"{1000 * sc['compute_delay']:.0f} ms later. The plant is the px4 plant (`docs/px4-plant.md`: PX4's "
          f"attitude P, rate PID and mixer on RotorPy's rotor-level model), offboard mode `{P['offboard_mode']}`, "
          f"PX4's default parameters, its hover-thrust estimate wrong by up to +-{100 * sc['hover_thrust_error']:.0f} "
-         f"%; trajectory family `{sc['trajectory_family']}`, `past_contact = \"{sc['past_contact']}\"`. Trial `i` "
+         f"%; trajectory family `{sc['trajectory_family']}`, `past_contact = \"{sc['past_contact']}\"`, "
+         f"{_stage_feedback_text(sc)}. Trial `i` "
          "has the same car, sensors and wind for every method and every configuration (paired). Success with its "
          "Wilson 95 % interval; phi error: the roll error where the contact point crosses the surface plane "
          "(mean +- sd over the trials that crossed it). Each configuration's tests are one family, "
@@ -443,7 +454,7 @@ def render_markdown(R: Mapping[str, Any]) -> str:
     add("The sections below fly `Scenario.idealised()` on the sagittal and RotorPy plants: the paper's car and an "
         "exact, immediate flight controller, with the defaults of the realistic world otherwise (trajectory family "
         f"`{sc.get('trajectory_family', 'not recorded')}`, `past_contact = "
-        f"\"{sc.get('past_contact', 'not recorded')}\"`, the attitude lead "
+        f"\"{sc.get('past_contact', 'not recorded')}\"`, {_stage_feedback_text(sc)}, the attitude lead "
         + ("derived from the plant" if sc.get("attitude_lead") is None else f"{sc['attitude_lead']:g} s")
         + "). They are references for the method comparisons of the paper, not flight results.")
     add("")
