@@ -128,6 +128,7 @@ def test_study_on_one_local_cluster_equals_loky() -> None:
     sizes = dict(label="tiny", trials=2, jobs=2, methods=("te+at", "ow+tr"), map_trials=0, heading_trials=0,
                  rotorpy_trials=0, sensitivity_trials=0, diag_trials=0, plant_diag_trials=0, rotorpy_diag_trials=0,
                  ablations=False, px4_trials=1, px4_methods=("ow+tr",), px4_hold_methods=(), px4_ruckig_methods=(),
+                 px4_open_methods=(),
                  px4_wind_trials=0, px4_fast_trials=0, envelope_trials=0)
     a = run_study(StudyConfig(**sizes))
     b = run_study(StudyConfig(**sizes, backend="dask"))

@@ -350,7 +350,7 @@ REFERENCE_ROTORPY = (
 #: main's Scenario() is today's Scenario.idealised() with main's (tuned) attitude lead, its planner's
 #: trajectory family (ruckig) and its attitude stage past the planned contact ("hold"), the defaults until
 #: issue 12
-OLD = {"attitude_lead": 0.07, "trajectory_family": "ruckig", "past_contact": "hold"}
+OLD = {"attitude_lead": 0.07, "trajectory_family": "ruckig", "past_contact": "hold", "stage_kp": 0.0, "stage_kd": 0.0}
 SCENARIOS = {"A": Scenario.idealised(**OLD),
              "B": Scenario.idealised(heading_deg=30.0, wind=2.0, normal_noise_deg=1.0, **OLD),
              "C": Scenario.idealised(wind=2.0, **OLD)}
