@@ -97,7 +97,7 @@ class PiecewiseTrajectory:
         of every output (``0``: none).  See :meth:`rotated`.
     """
 
-    __slots__ = ("_axes", "_lists", "_rot", "segment_times", "start_time", "end_time", "yaw")
+    __slots__ = ("_axes", "_end", "_lists", "_rot", "segment_times", "start_time", "end_time", "yaw")
 
     def __init__(self, axes: Sequence, segment_times: Sequence[float] | np.ndarray, yaw: float = 0.0) -> None:
         self._axes: tuple[Any, ...] = tuple(axes)
@@ -108,6 +108,7 @@ class PiecewiseTrajectory:
         self.yaw = float(yaw)
         self._rot = None if self.yaw == 0.0 else yaw_matrix(self.yaw)
         self._lists: list | None = None  # the pieces as Python floats, for scalar samples (made on first use)
+        self._end: np.ndarray | None = None  # end_state (made on first use: the attitude stage asks every cycle)
 
     # ---------------------------------------------------------------- what a kind provides
     def _local_sample(self, tt: np.ndarray) -> np.ndarray:
@@ -211,11 +212,13 @@ class PiecewiseTrajectory:
 
     @property
     def end_state(self) -> np.ndarray:
-        """The state at ``end_time``, shape ``(9,)``."""
-        ends = self._local_end()  # (3, 3): axis x [p, v, a]
-        if self._rot is not None:
-            ends = self._rot @ ends
-        return ends.T.reshape(9)
+        """The state at ``end_time``, shape ``(9,)`` (a new array each call)."""
+        if self._end is None:
+            ends = self._local_end()  # (3, 3): axis x [p, v, a]
+            if self._rot is not None:
+                ends = self._rot @ ends
+            self._end = ends.T.reshape(9)
+        return self._end.copy()
 
     def shifted(self, d: np.ndarray, t_ref: float) -> Self:
         """This trajectory plus the free motion ``exp(-A (t_ref - t)) d`` (same jerk; same kind).
