@@ -5,8 +5,8 @@
   (FRD) while facing east tilts it and drives it south), LANDING_TARGET carries the surface's normal and
   its capture time;
 * a controller client: the trial's own controller (``make_controller``) over MAVLink, engaging at the
-  OFFBOARD report: the lockstep vehicle is ``run_trial``'s loop (same outcome, impact within the
-  MAVLink float32 rounding);
+  OFFBOARD report: the lockstep vehicle is ``run_trial``'s loop (same outcome, impact within what MAVLink's
+  millisecond stamps move; its float32 values alone leave a trial unchanged);
 * faults: drops and delays never hang; a stream that stops, or never starts, ends the run;
 * the judge is ``run_trial``'s (``judge_step``), checked on an analytic crossing;
 * pymavlink is never imported by ``import lodwlib.sim``.
@@ -370,7 +370,11 @@ def test_the_trials_controller_over_mavlink_is_run_trial(index: int, library: Li
     0.04 m/s, 0.013 rad, 8 ms; in the ruckig family, where they were chosen). With the attitude stage's position
     feedback (``stage_kp``, ``stage_kd``) trials 1, 3, 4 and 5 keep their verdicts but their ``v_rn`` differs by
     more than 0.1 m/s between the two paths (trial 3: -0.94 against -1.38 m/s), so the feedback makes the
-    impact speed more sensitive to MAVLink's float32 rounding; trials 0 and 2 still agree."""
+    impact speed differently; trials 0 and 2 still agree.  What moves them is the millisecond stamps, not the
+    float32 values (:func:`test_float32_inputs_leave_the_trial_unchanged`): in-process, the controller's clock
+    floored to the millisecond moves trial 3's ``v_rn`` from -1.38 to -1.00 m/s (scratch, ruckig family), and
+    with ``stage_kp = stage_kd = 0`` trials 5 and 7 by 0.2-0.3 m/s: a stamp a fraction of a millisecond early
+    shifts FindTime's ``T_f`` by a few ms and, with it, where the regulator's bang-bang thrust switches."""
     sc = Scenario(trajectory_family="ruckig")
     ref = run_trial("ow+tr", sc, 0, index, library, plant="sagittal")
     vehicle = SitlVehicle(sc, 0, index, library=library, plant="sagittal")
@@ -382,6 +386,43 @@ def test_the_trials_controller_over_mavlink_is_run_trial(index: int, library: Li
     assert ref.impact is not None and res.impact is not None
     for key, tol in (("p_ry", 0.02), ("v_r_tau", 0.15), ("v_rn", 0.1), ("phi_error", 0.03), ("time", 0.02)):
         assert res.impact[key] == pytest.approx(ref.impact[key], abs=tol), key
+
+
+class _Float32Inputs:
+    """``run_trial``'s controller told everything in float32, as a MAVLink bridge tells it (the clock exact)."""
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.controller, name)
+
+    def update(self, t: float, *arrays: Any, **named: Any) -> Any:
+        def f32(x: Any) -> Any:
+            if isinstance(x, Detection):
+                return Detection(float(np.float32(x.time)), f32(x.position), f32(x.normal))
+            return None if x is None else np.asarray(x, np.float32).astype(float)
+        return self.controller.update(t, *map(f32, arrays), **{k: f32(v) for k, v in named.items()})
+
+
+@pytest.mark.parametrize("family", ["ruckig", "polynomial"])
+def test_float32_inputs_leave_the_trial_unchanged(family: str, library: Library) -> None:
+    """The controller is insensitive to MAVLink's float32 rounding of the state and the detections: told them
+    rounded, it flies seed 0's trials 0-3 (sagittal plant, with the stage feedback) to the same verdict and the
+    same impact within 0.01 (m, m/s, rad, s) of the unrounded run.  (The millisecond state stamps do move a trial;
+    see the lockstep test above.)"""
+    sc = Scenario(trajectory_family=family)
+
+    def rounded(scenario: Scenario, lib: Library, plant: Any, world: CarWorld) -> Any:
+        return _Float32Inputs(make_controller("ow+tr", scenario, lib, plant, world))
+
+    for index in range(4):
+        ref = run_trial("ow+tr", sc, 0, index, library, plant="sagittal")
+        res = run_trial("ow+tr", sc, 0, index, library, plant="sagittal", controller=rounded)
+        assert (res.success, res.reason) == (ref.success, ref.reason)
+        assert ref.impact is not None and res.impact is not None
+        assert res.impact == pytest.approx(ref.impact, abs=0.01)
+        assert res.impact != ref.impact  # the rounding reached the controller
 
 
 # ------------------------------------------------------------------------------------------------ pieces
