@@ -27,6 +27,8 @@ from lodwlib.sim.study import (
     StudyConfig,
     cochran_q,
     draw_figures,
+    evaluate_goals,
+    holm_across,
     holm_family,
     read_results,
     render_markdown,
@@ -252,6 +254,35 @@ def test_holm_family_is_holm_over_the_tests_that_ran() -> None:
     assert holm_family({"ow+tr": [True]}) == []
     with pytest.raises(ValueError, match="kind"):
         holm_family({"a": [True], "b": [False]}, tests=(("a", "b", "ttest"),))
+
+
+def test_holm_across_is_holm_over_every_blocks_tests() -> None:
+    """One family over the blocks: Holm's step-down written out here (sorted p times the tests left, running
+    maximum, capped at 1), put back in each block's order; never below a block's own Holm p; the goals use it."""
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        blocks = {}
+        for key in ("headline", "hold", "fast"):
+            o = {m: list(rng.random(40) < rng.uniform(0.3, 0.9)) for m in ("ow+tr", "ow+at", "te+at")}
+            blocks[key] = {"tests": holm_family(o) if rng.random() < 0.8 else [], "summaries": {}}
+        wide = holm_across(blocks)
+        flat = [(key, i, t["p_value"]) for key, b in blocks.items() for i, t in enumerate(b["tests"])]
+        order = sorted(range(len(flat)), key=lambda j: flat[j][2])
+        ref: dict[tuple[str, int], float] = {}
+        running = 0.0
+        for rank, j in enumerate(order):
+            running = max(running, min(1.0, (len(flat) - rank) * flat[j][2]))
+            ref[flat[j][0], flat[j][1]] = running
+        assert list(wide) == list(blocks)
+        for key, b in blocks.items():
+            assert wide[key] == pytest.approx([ref[key, i] for i in range(len(b["tests"]))], abs=1e-12)
+            assert all(w >= t["p_holm"] - 1e-12 for w, t in zip(wide[key], b["tests"], strict=True))
+    # the headline's goals read the report-wide p: a test made significant in its block alone is not
+    tests = [{"a": "ow+tr", "b": "ow+at", "kind": "noninferiority", "margin": MARGIN, "a_only": 9, "b_only": 1,
+              "difference": 0.08, "p_value": 0.02, "p_holm": 0.02}]
+    summ = {"ow+tr": {"success_rate": 0.9, "successes": 90, "trials": 100, "ci95": [0.83, 0.94]}}
+    assert [g["status"] for g in evaluate_goals(summ, tests, "px4", "headline")] == ["met", "met"]
+    assert [g["status"] for g in evaluate_goals(summ, tests, "px4", "headline", [0.08])] == ["met", "missed"]
 
 
 def test_cochran_q_two_samples_is_mcnemar_chi_square() -> None:

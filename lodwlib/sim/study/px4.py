@@ -29,6 +29,7 @@ __all__ = [
     "PX4_TESTS",
     "TEST_KINDS",
     "envelope_counts",
+    "holm_across",
     "holm_family",
     "phi_error_stats",
     "run_comparison",
@@ -121,6 +122,26 @@ def holm_family(outs: Mapping[str, Sequence[bool]], tests: Sequence[tuple[str, s
     for row, adj in zip(rows, holm([r["p_value"] for r in rows]), strict=True):
         row["p_holm"] = adj
     return rows
+
+
+def holm_across(blocks: Mapping[str, Mapping[str, Any]]) -> dict[str, list[float]]:
+    """Holm over the tests of every block as one family (the report's px4 tests, not one configuration's).
+
+    Parameters
+    ----------
+    blocks : dict
+        Block key -> a block with ``tests`` (:func:`holm_family`'s rows, each with ``p_value``).
+
+    Returns
+    -------
+    dict
+        Block key -> the Holm-adjusted p of its tests over all blocks' tests, in the order of its ``tests``.
+    """
+    where = [(key, row["p_value"]) for key, b in blocks.items() for row in b["tests"]]
+    out: dict[str, list[float]] = {key: [] for key in blocks}
+    for (key, _), adj in zip(where, holm([p for _, p in where]), strict=True):
+        out[key].append(adj)
+    return out
 
 
 def thrust_never_hurts(outs: Mapping[str, Sequence[bool]], tr: str = "ow+tr",

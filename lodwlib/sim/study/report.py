@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .. import SUCCESS_BOX, wilson_interval
-from .px4 import seed_kind
+from .px4 import holm_across, seed_kind
 from .runner import MAP_METHODS, terminal_window
 
 __all__ = [
@@ -89,7 +89,8 @@ def low_incl_text(mp: dict[str, Any]) -> str:
 
 
 
-def _px4_goals(summ: dict[str, Any], tests: list[dict[str, Any]], block: str) -> list[dict[str, Any]]:
+def _px4_goals(summ: dict[str, Any], tests: list[dict[str, Any]], block: str,
+               family_p: Sequence[float] | None = None) -> list[dict[str, Any]]:
     goals = []
     target, where = PX4_GOAL_RATES.get(block, (None, block))
     if target is not None and "ow+tr" in summ:
@@ -100,22 +101,27 @@ def _px4_goals(summ: dict[str, Any], tests: list[dict[str, Any]], block: str) ->
                       "status": "met" if s["success_rate"] >= target else "missed"})
     if block != "headline":
         return goals
-    ni = next((t for t in tests if t["kind"] == "noninferiority" and (t["a"], t["b"]) == ("ow+tr", "ow+at")), None)
-    if ni is not None:
+    adjusted = [t["p_holm"] for t in tests] if family_p is None else list(family_p)
+    over = "this configuration's tests" if family_p is None else "every px4 test reported"
+    i = next((i for i, t in enumerate(tests)
+              if t["kind"] == "noninferiority" and (t["a"], t["b"]) == ("ow+tr", "ow+at")), None)
+    if i is not None:
+        ni, p = tests[i], adjusted[i]
         goals.append({"goal": f"OW+TR not worse than OW+AT by {100 * ni['margin']:g} points (paired "
                               f"non-inferiority, Holm p < {GOAL_SIGNIFICANCE:g})", "plant": "px4, headline",
                       "measured": f"{ni['a_only']} OW+TR only, {ni['b_only']} OW+AT only, difference "
                                   f"{100 * ni['difference']:+.1f} points, p = {ni['p_value']:.2g}, Holm p = "
-                                  f"{ni['p_holm']:.2g}",
-                      "status": "met" if ni["p_holm"] < GOAL_SIGNIFICANCE else "missed"})
-    te = next((t for t in tests if (t["a"], t["b"]) == ("ow+tr", "te+at")), None)
-    if te is not None:
+                                  f"{p:.2g} (over {over})",
+                      "status": "met" if p < GOAL_SIGNIFICANCE else "missed"})
+    i = next((i for i, t in enumerate(tests) if (t["a"], t["b"]) == ("ow+tr", "te+at")), None)
+    if i is not None:
+        te, p = tests[i], adjusted[i]
         a, b = summ["ow+tr"], summ["te+at"]
         verdict = ("OW+TR better" if te["a_only"] > te["b_only"] else "TE+AT better") \
-            if te["p_holm"] < GOAL_SIGNIFICANCE else "no significant difference"
+            if p < GOAL_SIGNIFICANCE else "no significant difference"
         goals.append({"goal": "OW+TR tested against TE+AT (exact McNemar, Holm)", "plant": "px4, headline",
                       "measured": f"OW+TR {100 * a['success_rate']:.1f} %, TE+AT {100 * b['success_rate']:.1f} %; "
-                                  f"{te['a_only']} / {te['b_only']} discordant, Holm p = {te['p_holm']:.2g}: "
+                                  f"{te['a_only']} / {te['b_only']} discordant, Holm p = {p:.2g} (over {over}): "
                                   f"{verdict}",
                       "status": "met"})
     return goals
@@ -131,18 +137,19 @@ def _thrust_goal(checks: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def evaluate_goals(summ: dict[str, Any], tests: list[dict[str, Any]], plant: str,
-                   block: str | None = None) -> list[dict[str, Any]]:
+                   block: str | None = None, family_p: Sequence[float] | None = None) -> list[dict[str, Any]]:
     """The goals of one plant's comparison with the measured numbers and their status.
 
     On the idealised references (``plant`` ``"sagittal"`` or RotorPy) the goals of issue 5, PASS /
     MISS / REPORTED, from summaries and McNemar tests (:func:`~lodwlib.sim.study.runner.pair_tests`).
     On ``plant="px4"`` issue 12's goals of the px4 ``block`` (:data:`PX4_GOAL_RATES`; at the
     headline also the non-inferiority of OW+TR against OW+AT and the test against TE+AT), met /
-    missed, from the block's summaries and its Holm-corrected test family
-    (:func:`~lodwlib.sim.study.px4.holm_family`).
+    missed, from the block's summaries and its tests, Holm-corrected over ``family_p`` when given (the tests'
+    adjusted p over a larger family, :func:`~lodwlib.sim.study.px4.holm_across`), else over the block's own
+    family (``p_holm``, :func:`~lodwlib.sim.study.px4.holm_family`).
     """
     if plant == "px4":
-        return _px4_goals(summ, tests, block or "headline")
+        return _px4_goals(summ, tests, block or "headline", family_p)
     rate = {m: s["success_rate"] for m, s in summ.items()}
     goals = []
     t = next((x for x in tests if x["a"] == "ow+tr" and x["b"] == "te+at"), None)
@@ -205,6 +212,7 @@ def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
     TR-vs-AT check, the envelope (``figure``: its image, relative to results.md), and issue 12's goals
     (``P["goals"]``, from :func:`refresh_goals`)."""
     sc = P["scenario"]
+    family = holm_across(P["blocks"])
     L = ["## Realistic flight, px4 plant", "",
          "`Scenario()`, the realistic world of issue 12: the car's speed wanders (Ornstein-Uhlenbeck, std "
          f"{sc['fluct_std']:g} m/s, {sc['fluct_tau']:g} s) and its body bumps (std {sc['bump_std']:g} m); the "
@@ -219,10 +227,11 @@ def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
          f"{_stage_feedback_text(sc)}. Trial `i` "
          "has the same car, sensors and wind for every method and every configuration (paired). Success with its "
          "Wilson 95 % interval; phi error: the roll error where the contact point crosses the surface plane "
-         "(mean +- sd over the trials that crossed it). Each configuration's tests are one family, "
-         "Holm-corrected: OW+TR not worse than OW+AT by the margin (one-sided paired non-inferiority), and the "
-         "exact two-sided McNemar test of OW+TR against TE+AT and of the thrust-stage variants; a test runs when "
-         "both its methods ran. Programmatic: `lodwlib.sim.study.run_comparison`, `run_envelope`; "
+         "(mean +- sd over the trials that crossed it). The tests: OW+TR not worse than OW+AT by the margin "
+         "(one-sided paired non-inferiority), and the exact two-sided McNemar test of OW+TR against TE+AT and of "
+         "the thrust-stage variants; a test runs when both its methods ran. Each is Holm-corrected twice: within "
+         f"its configuration, and over all {sum(map(len, family.values()))} px4 tests of this report as one "
+         "family (the goals use the latter). Programmatic: `lodwlib.sim.study.run_comparison`, `run_envelope`; "
          "`scripts/px4_study.py` and `scripts/envelope.py` run single configurations.", ""]
     for key, b in P["blocks"].items():
         L += [f"### {b['title'][0].upper() + b['title'][1:]}", "",
@@ -237,10 +246,12 @@ def px4_section(P: Mapping[str, Any], figure: str | None = None) -> list[str]:
                      + (f"{phi['mean']:+.3f} +- {phi['sd']:.3f} ({phi['n']})" if phi else "-") + f" | {fails} |")
         L.append("")
         if b["tests"]:
-            L += ["| test (a vs b) | a only | b only | p | p (Holm) |", "|---|---|---|---|---|"]
-            for t in b["tests"]:
+            wide = family[key]
+            L += ["| test (a vs b) | a only | b only | p | p (Holm, this configuration) | p (Holm, all px4 tests) |",
+                  "|---|---|---|---|---|---|"]
+            for t, p in zip(b["tests"], wide, strict=True):
                 L.append(f"| {t['a'].upper()} vs {t['b'].upper()} ({t['test']}) | {t['a_only']} | {t['b_only']} | "
-                         f"{t['p_value']:.2g} | {t['p_holm']:.2g} |")
+                         f"{t['p_value']:.2g} | {t['p_holm']:.2g} | {p:.2g} |")
             L.append("")
     checks = P.get("thrust_never_hurts", [])
     if checks:
@@ -881,15 +892,17 @@ def refresh_goals(R: dict[str, Any]) -> dict[str, Any]:
     """Store the goals, evaluated from the stored summaries and tests, in ``R``.
 
     Issue 5's in ``R["goals"]`` (sagittal) and in every RotorPy wind's block; issue 12's checklist
-    in ``R["px4"]["goals"]`` (every px4 block's goals, then "TR never significantly worse than AT").
+    in ``R["px4"]["goals"]`` (every px4 block's goals, then "TR never significantly worse than AT"), its tests
+    Holm-corrected over every px4 block's (:func:`~lodwlib.sim.study.px4.holm_across`).
     """
     R["goals"] = evaluate_goals(R["sagittal"], R["sagittal_mcnemar"], "sagittal")
     for block in R.get("rotorpy", {}).values():
         block["goals"] = evaluate_goals(block["summaries"], block["mcnemar"], f"rotorpy, wind {block['wind']:g} m/s")
     P = R.get("px4")
     if P:
-        P["goals"] = [g for key, b in P["blocks"].items() for g in evaluate_goals(b["summaries"], b["tests"], "px4",
-                                                                                   key)]
+        wide = holm_across(P["blocks"])
+        P["goals"] = [g for key, b in P["blocks"].items()
+                      for g in evaluate_goals(b["summaries"], b["tests"], "px4", key, wide[key])]
         P["goals"].append(_thrust_goal(P["thrust_never_hurts"]))
     return R
 
