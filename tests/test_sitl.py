@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import socket
@@ -369,10 +370,10 @@ def test_the_trials_controller_over_mavlink_is_run_trial(index: int, library: Li
     two perch with a margin, and their impact agrees within the tolerances below (measured: 0.004 m, 0.09 m/s,
     0.04 m/s, 0.013 rad, 8 ms; in the ruckig family, where they were chosen). With the attitude stage's position
     feedback (``stage_kp``, ``stage_kd``) trials 1, 3, 4 and 5 keep their verdicts but their ``v_rn`` differs by
-    more than 0.1 m/s between the two paths (trial 3: -0.94 against -1.38 m/s), so the feedback makes the
-    impact speed differently; trials 0 and 2 still agree.  What moves them is the millisecond stamps, not the
-    float32 values (:func:`test_float32_inputs_leave_the_trial_unchanged`): in-process, the controller's clock
-    floored to the millisecond moves trial 3's ``v_rn`` from -1.38 to -1.00 m/s (scratch, ruckig family), and
+    more than 0.1 m/s between the two paths (trial 3: -0.94 against -1.38 m/s); trials 0 and 2 still agree.
+    What moves them is the millisecond stamps, not the float32 values
+    (:func:`test_float32_inputs_leave_the_trial_unchanged`): in-process, the controller's clock floored to the
+    millisecond moves trial 3's ``v_rn`` from -1.38 to -1.00 m/s (scratch, ruckig family), and
     with ``stage_kp = stage_kd = 0`` trials 5 and 7 by 0.2-0.3 m/s: a stamp a fraction of a millisecond early
     shifts FindTime's ``T_f`` by a few ms and, with it, where the regulator's bang-bang thrust switches."""
     sc = Scenario(trajectory_family="ruckig")
@@ -400,7 +401,8 @@ class _Float32Inputs:
     def update(self, t: float, *arrays: Any, **named: Any) -> Any:
         def f32(x: Any) -> Any:
             if isinstance(x, Detection):
-                return Detection(float(np.float32(x.time)), f32(x.position), f32(x.normal))
+                return dataclasses.replace(x, time=float(np.float32(x.time)), position=f32(x.position),
+                                           normal=f32(x.normal))
             return None if x is None else np.asarray(x, np.float32).astype(float)
         return self.controller.update(t, *map(f32, arrays), **{k: f32(v) for k, v in named.items()})
 
