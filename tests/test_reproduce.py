@@ -285,6 +285,26 @@ def test_holm_across_is_holm_over_every_blocks_tests() -> None:
     assert [g["status"] for g in evaluate_goals(summ, tests, "px4", "headline", [0.08])] == ["met", "missed"]
 
 
+def test_px4_goals_report_the_oracle_beside_each_rate_goal() -> None:
+    """Where a block has a rate goal and flew the oracle, its rate follows the goal's row (REPORTED, from its
+    own summary); a block without a rate goal, or without the oracle, gets no oracle row."""
+    def summary(k: int) -> dict:
+        return {"success_rate": k / 60, "successes": k, "trials": 60, "ci95": list(wilson_interval(k, 60))}
+
+    for block in ("headline", "headwind", "fast", "hold"):
+        summ = {"ow+tr": summary(47), "oracle": summary(59)}
+        goals = evaluate_goals(summ, [], "px4", block)
+        rows = [g for g in goals if g["goal"].startswith("the oracle")]
+        if block == "hold":
+            assert goals == [] and rows == []
+            continue
+        assert [g["status"] for g in goals] == ["missed", "REPORTED"] and goals[1] is rows[0]
+        lo, hi = wilson_interval(59, 60)
+        assert rows[0]["measured"] == f"98.3 % (59/60, Wilson 95 % {100 * lo:.1f}-{100 * hi:.1f} %)"
+        assert rows[0]["plant"] == goals[0]["plant"] == f"px4, {block}"
+        assert [g["status"] for g in evaluate_goals({"ow+tr": summary(59)}, [], "px4", block)] == ["met"]
+
+
 def test_cochran_q_two_samples_is_mcnemar_chi_square() -> None:
     rng = np.random.default_rng(5)
     for _ in range(50):

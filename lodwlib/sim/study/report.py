@@ -99,6 +99,13 @@ def _px4_goals(summ: dict[str, Any], tests: list[dict[str, Any]], block: str,
                       "measured": f"{100 * s['success_rate']:.1f} % ({s['successes']}/{s['trials']}, Wilson 95 % "
                                   f"{100 * s['ci95'][0]:.1f}-{100 * s['ci95'][1]:.1f} %)",
                       "status": "met" if s["success_rate"] >= target else "missed"})
+        if "oracle" in summ:
+            o = summ["oracle"]
+            goals.append({"goal": f"the oracle at {where} (OW+TR told the car's true state: what a perfect "
+                                  "surface estimate reaches)", "plant": f"px4, {block}",
+                          "measured": f"{100 * o['success_rate']:.1f} % ({o['successes']}/{o['trials']}, Wilson "
+                                      f"95 % {100 * o['ci95'][0]:.1f}-{100 * o['ci95'][1]:.1f} %)",
+                          "status": "REPORTED"})
     if block != "headline":
         return goals
     adjusted = [t["p_holm"] for t in tests] if family_p is None else list(family_p)

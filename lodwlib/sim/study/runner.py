@@ -198,7 +198,9 @@ class StudyConfig:
         Paired trials per method of the px4 headline (``Scenario()``, the realistic world, on the
         px4 plant) and of its ablations (:data:`PX4_BLOCKS`).
     px4_methods, px4_hold_methods, px4_ruckig_methods, px4_open_methods : tuple of str
-        Methods of the headline and of its ablations (an empty tuple skips an ablation).
+        Methods of the headline and of its ablations (an empty tuple skips an ablation).  The
+        headline, headwind and fast blocks fly the ``oracle`` too (OW+TR told the car's true
+        state): the rate a perfect surface estimate would reach, beside each goal.
     px4_wind_trials : int
         Trials per method in the 2 m/s headwind.
     px4_wind_methods : tuple of str
@@ -240,14 +242,14 @@ class StudyConfig:
     rotorpy_diag_trials: int = 10
     ablations: bool = True
     px4_trials: int = 100
-    px4_methods: tuple = ("ow+tr", "ow+at", "te+at", "ow+at+d", "ow+tr-paper")
+    px4_methods: tuple = ("ow+tr", "ow+at", "te+at", "ow+at+d", "ow+tr-paper", "oracle")
     px4_hold_methods: tuple = ("ow+tr", "ow+at", "te+at")
     px4_ruckig_methods: tuple = ("ow+tr", "te+at")
     px4_open_methods: tuple = ("ow+tr", "ow+at", "te+at")
     px4_wind_trials: int = 60
-    px4_wind_methods: tuple = ("ow+tr", "ow+at+d", "te+at")
+    px4_wind_methods: tuple = ("ow+tr", "ow+at+d", "te+at", "oracle")
     px4_fast_trials: int = 100
-    px4_fast_methods: tuple = ("ow+tr", "ow+at", "te+at")
+    px4_fast_methods: tuple = ("ow+tr", "ow+at", "te+at", "oracle")
     envelope_trials: int = 8
     envelope_method: str = "ow+tr"
     envelope_inclinations: tuple = (40.0, 55.0, 70.0, 85.0)
