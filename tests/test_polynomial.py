@@ -277,6 +277,41 @@ def test_proven_violated_is_sound_and_decides_most() -> None:
     assert crossed > 100 and proven.sum() > 0.9 * crossed, (int(proven.sum()), crossed)
 
 
+def test_pieces_are_the_trajectory_between_the_union_of_the_knots() -> None:
+    """``pieces``' Taylor forms, evaluated across each piece, are the trajectory's samples there, whether the
+    axes share their knots (a planner's segments) or not (ruckig's per-axis phases, each axis its own)."""
+    rng = np.random.default_rng(12)
+    shapes = {"shared": 0, "per-axis": 0}
+    for _ in range(30):
+        x0, x1 = rng.normal(size=9), rng.normal(size=9)
+        x0[6:9] *= 0.5
+        x1[6:9] *= 0.5
+        if rng.random() < 0.5:
+            T = float(rng.uniform(0.3, 1.5))
+            traj = PolynomialTrajectory.from_segments([
+                PolynomialTrajectory.segment(polynomial.quintic(x0, x1, T), 1.0, T),
+                PolynomialTrajectory.segment(polynomial.quintic(x1, x0, 0.7), 1.0 + T, 0.7)])
+        else:
+            tr = _ruckig.plan(x0, x1, LIM)
+            if tr is None:
+                continue
+            phases = _ruckig.axis_phases(tr, 1.0)
+            traj = PolynomialTrajectory([(kn, np.column_stack([st, jk])) for kn, st, jk in phases],
+                                        Trajectory.from_phases([phases]).segment_times)
+        shared = all(np.array_equal(kn, traj.knots) for kn, _ in traj._axes)
+        shapes["shared" if shared else "per-axis"] += 1
+        lo, width, taylor = traj.pieces
+        np.testing.assert_array_equal(lo, traj.knots[:-1])
+        np.testing.assert_allclose(width, np.diff(traj.knots), rtol=0, atol=0)
+        for i in np.flatnonzero(width > 1e-9):  # not the sliver where the axes' end times differ by an ulp
+            tau = width[i] * np.array([0.0, 0.3, 0.8])
+            p, v, a, j = traj.sample(lo[i] + tau)
+            for r, want in enumerate((p, v, a, j)):
+                got = polynomial.taylor_eval(np.repeat(taylor[i][None], tau.size, axis=0), tau[:, None], r)
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert min(shapes.values()) >= 5, shapes
+
+
 def test_polynomial_trajectory_interface() -> None:
     """Scalar samples are the array path bitwise; shifted is the free motion added; trimmed keeps the rest;
     rotated rotates every output; outside its span it continues with zero jerk."""
