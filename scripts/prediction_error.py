@@ -29,6 +29,11 @@ prediction the entry plan used: it is the error of what the controller is told a
 already in the stage (``before``: the filter's, which that plan did not use; ``during``: the true
 state's, so its position and velocity parts vanish).
 
+How accurate an estimate must be: ``--scale K`` tells the controller, throughout, the car's true state
+plus ``K`` times its filter's error (the same errors, ``K`` times as large: 0 is the oracle, 1 the
+filter; :class:`ScaledEstimator`); the success count against ``K`` says how much better than the
+filter an estimator would have to be for a given rate.
+
 Tune on seeds below 1000, report on fresh ones (``--seed 1000000``).
 """
 
@@ -45,6 +50,7 @@ import numpy as np
 
 from lodwlib import _parallel
 from lodwlib.controller import Stage
+from lodwlib.planner import SurfacePrediction
 from lodwlib.sim import Scenario, cached_library, make_controller, run_trial
 from lodwlib.sim.simconfig import SimConfig, load_sim_config
 from lodwlib.sim.study.report import seed_text
@@ -108,6 +114,32 @@ class SwitchedEstimator:
         return self._source().predict(t)
 
 
+class ScaledEstimator:
+    """The car's true state plus ``scale`` times the method's estimator's error: what an estimator with the same
+    errors, ``scale`` times as large, would tell the controller (``scale = 0``: the oracle; 1: the filter).
+
+    Position, velocity and yaw rate are ``truth + scale (filter - truth)`` at the asked time, the normal the
+    same blend renormalised; healthy when the filter is.  Every detection reaches the filter."""
+
+    def __init__(self, estimator: Any, truth: TruthEstimator, scale: float) -> None:
+        self.estimator, self.truth, self.scale = estimator, truth, scale
+
+    def update(self, detection: Any) -> bool:
+        return bool(self.estimator.update(detection))
+
+    def healthy(self, t: float) -> bool:
+        return bool(self.estimator.healthy(t))
+
+    def predict(self, t: float) -> SurfacePrediction:
+        est, true, k = self.estimator.predict(t), self.truth.predict(t), self.scale
+        if not np.all(np.isfinite(est.position)):
+            return est  # nothing known yet: the filter's own answer (the planner holds)
+        n = true.normal + k * (est.normal - true.normal)
+        return SurfacePrediction(t, true.position + k * (est.position - true.position),
+                                 true.velocity + k * (est.velocity - true.velocity), normal=n / np.linalg.norm(n),
+                                 yaw_rate=true.yaw_rate + k * (est.yaw_rate - true.yaw_rate))
+
+
 def truth_at(path: list[tuple[float, np.ndarray, np.ndarray]], t: float) -> np.ndarray:
     """The car's true position (m) at ``t``: interpolated on the recorded path, extrapolated past its end."""
     times = np.array([r[0] for r in path])
@@ -118,12 +150,16 @@ def truth_at(path: list[tuple[float, np.ndarray, np.ndarray]], t: float) -> np.n
 
 
 def one_trial(method: str, scenario: Scenario, seed: int, index: int, plant: Any,
-              truth: str | None = None) -> dict[str, Any]:
+              truth: str | None = None, scale: float | None = None) -> dict[str, Any]:
     box: dict[str, Any] = {}
 
     def factory(sc: Scenario, library: Any, quad: Any, world: Any) -> Recorder:
-        estimator = None if truth is None else SwitchedEstimator(
-            make_estimator(method, sc, world), TruthEstimator(world), truth, lambda: box["c"].stage)
+        estimator = None
+        if truth is not None:
+            estimator = SwitchedEstimator(make_estimator(method, sc, world), TruthEstimator(world), truth,
+                                          lambda: box["c"].stage)
+        elif scale is not None:
+            estimator = ScaledEstimator(make_estimator(method, sc, world), TruthEstimator(world), scale)
         box["c"] = make_controller(method, sc, library, quad, world, estimator=estimator)
         box["r"] = Recorder(box["c"], world)
         return box["r"]
@@ -156,17 +192,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheduler", default=None)
     ap.add_argument("--truth", default=None, choices=TRUTH,
                     help="the car's true state before the attitude stage or during it (a diagnostic)")
+    ap.add_argument("--scale", type=float, default=None,
+                    help="the car's true state plus SCALE times the filter's error, throughout (a diagnostic)")
     ap.add_argument("--json", dest="json_out", default=None)
     args = ap.parse_args(argv)
+    if args.scale is not None and (args.truth is not None or not 0.0 <= args.scale <= 10.0):
+        ap.error("--scale takes a number in [0, 10] and excludes --truth")
     cfg = load_sim_config(args.config) if args.config else SimConfig(Scenario())
     plant = cfg.px4_factory() if args.plant == "px4" else args.plant
     t0 = time.perf_counter()
-    tasks = [(args.method, cfg.scenario, args.seed, i, plant, args.truth) for i in range(args.trials)]
+    tasks = [(args.method, cfg.scenario, args.seed, i, plant, args.truth, args.scale) for i in range(args.trials)]
     rows = sorted(_parallel.parallel_map(one_trial, tasks, jobs=args.jobs, backend=args.backend,
                                          scheduler=args.scheduler), key=lambda r: r["index"])
     wall = time.perf_counter() - t0
     got = [r for r in rows if "normal" in r]
-    told = f", the car's true state {args.truth} the attitude stage" if args.truth else ""
+    told = f", the car's true state {args.truth} the attitude stage" if args.truth else (
+        f", told the car's true state plus {args.scale:g} x the filter's error" if args.scale is not None else "")
     print(f"## {args.method}{told}, {args.plant} plant, {args.trials} trials, {seed_text(args.seed)}; "
           f"{sum(r['success'] for r in rows)} succeeded, {len(got)} reached the attitude stage, "
           f"{sum(r['success'] for r in got)} of them succeeded; "
@@ -181,8 +222,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name} | {axis} | {A[:, j].std():.3f} | {A[:, j].mean():+.3f} | {mag} |")
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
-            json.dump({"method": args.method, "truth": args.truth, "seed": args.seed, "trials": args.trials,
-                       "config": args.config,
+            json.dump({"method": args.method, "truth": args.truth, "scale": args.scale, "seed": args.seed,
+                       "trials": args.trials, "config": args.config,
                        "parts": PARTS, "rows": rows, "wall_s": wall}, fh, indent=1)
     return 0
 
