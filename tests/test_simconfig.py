@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import glob
 import json
+import os
+import tomllib
 
 import pytest
 from click.testing import CliRunner
@@ -71,3 +74,18 @@ def test_cli_options_reach_the_scenario(tmp_path) -> None:
     assert sc["position_noise"] == pytest.approx(0.5 * ref.position_noise)
     assert sc["state_latency"] == pytest.approx(2 * ref.state_latency)
     assert sc["compute_delay"] == pytest.approx(2 * ref.compute_delay)
+
+
+def test_every_shipped_sim_example_loads_and_changes_what_its_header_says() -> None:
+    """Each examples/sim_*.toml is a valid lodw sim --config file whose scenario differs from Scenario() in
+    exactly its [scenario] table's fields (nothing else drifts in)."""
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+    paths = sorted(glob.glob(os.path.join(root, "sim_*.toml")))
+    assert len(paths) >= 4
+    base = Scenario().to_dict()
+    for path in paths:
+        with open(path, "rb") as fh:
+            table = tomllib.load(fh)["scenario"]
+        got = load_sim_config(path).scenario.to_dict()
+        assert {k for k in got if got[k] != base[k]} == set(table), path
+        assert all(got[k] == v for k, v in table.items()), path
