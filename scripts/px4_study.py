@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1_000_000)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--plant", default="px4", choices=("sagittal", "rotorpy", "px4"))
-    ap.add_argument("--wind", type=float, default=0.0, help="mean headwind (m/s) with gusts")
+    ap.add_argument("--wind", type=float, default=None,
+                    help="mean headwind (m/s) with gusts (default: the --config file's, else 0)")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--backend", default="loky", choices=("loky", "dask"))
     ap.add_argument("--scheduler", default=None)
@@ -48,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trajectory-family", default=None, choices=("ruckig", "polynomial"))
     ap.add_argument("--config", default=None, help="a lodw sim --config TOML file")
     args = ap.parse_args(argv)
-    changes = {"wind": args.wind, **({"offboard_mode": args.offboard_mode} if args.offboard_mode else {}),
+    changes = {**({"wind": args.wind} if args.wind is not None else {}),
+               **({"offboard_mode": args.offboard_mode} if args.offboard_mode else {}),
                **({"trajectory_family": args.trajectory_family} if args.trajectory_family else {})}
     cfg = load_sim_config(args.config, **changes) if args.config else SimConfig(Scenario(**changes))
     sc = cfg.scenario
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = C["wall_s"]
     extra = f", offboard {sc.offboard_mode}, {sc.trajectory_family}"
     extra += f", config {args.config}" if args.config else ""
-    print(f"## {args.plant} plant, Scenario(wind={args.wind:g}){extra}, {args.trials} paired trials, "
+    print(f"## {args.plant} plant, Scenario(wind={sc.wind:g}){extra}, {args.trials} paired trials, "
           f"{seed_text(args.seed)}; wall {wall:.0f} s on {args.jobs} jobs\n")
     print("| method | successes | rate | Wilson 95 % | phi_error (rad, mean +- sd) | failures |")
     print("|---|---|---|---|---|---|")
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json_out:
         with open(args.json_out, "w", encoding="utf-8") as fh:
             json.dump({"plant": args.plant, "config": args.config, "seed": args.seed, "trials": args.trials,
-                       "wind": args.wind, "wall_s": wall, "summaries": C["summaries"], "tests": rows,
+                       "wind": sc.wind, "wall_s": wall, "summaries": C["summaries"], "tests": rows,
                        "scenario": sc.to_dict()}, fh, indent=1)
     return 0
 
