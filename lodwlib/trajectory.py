@@ -415,7 +415,7 @@ class PolynomialTrajectory(PiecewiseTrajectory):
         mid = lo + 0.5 * width
         rows = []
         for kn, coefs in self._axes:
-            if kn.shape == knots.shape and np.array_equal(kn, knots):
+            if np.array_equal(kn, knots):
                 rows.append(coefs)  # the axis's own pieces (a planner's plan): the shift below would be by 0
                 continue
             i = np.minimum(np.searchsorted(kn, mid, side="right") - 1, coefs.shape[0] - 1)

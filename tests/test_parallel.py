@@ -7,7 +7,6 @@ scheduler`` and ``dask worker`` started as subprocesses on the loopback (what a 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
 import logging
 import os
@@ -24,6 +23,7 @@ import pytest
 pytest.importorskip("dask.distributed")
 
 import dask_cluster  # noqa: E402
+from script_module import load_script  # noqa: E402
 
 from lodwlib import InvalidInputError, _parallel  # noqa: E402
 from lodwlib.sim import Scenario, run_trials  # noqa: E402
@@ -167,11 +167,7 @@ def test_cli_sim_backend_options() -> None:
 
 
 def test_reproduce_script_backend_options() -> None:
-    path = os.path.join(dask_cluster.ROOT, "scripts", "reproduce_paper.py")
-    spec = importlib.util.spec_from_file_location("reproduce_paper", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("reproduce_paper")
     cfg = mod.config_from_args(mod.parse_args(["--smoke", "--backend", "dask", "--scheduler", "tcp://10.0.0.5:8786"]))
     assert (cfg.backend, cfg.scheduler, cfg.trials) == ("dask", "tcp://10.0.0.5:8786", 3)
     assert mod.config_from_args(mod.parse_args(["--quick"])).backend == "loky"

@@ -6,34 +6,25 @@ few trials on the sagittal plant.
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from script_module import ROOT, load_script, script_path
 
 from lodwlib.planner import SurfacePrediction
 from lodwlib.sim import Scenario, run_trials
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SCRIPT = os.path.join(ROOT, "scripts", "prediction_error.py")
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("prediction_error", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+SCRIPT = script_path("prediction_error")
 
 
 @pytest.mark.parametrize("index", [0, 1])
 def test_the_oracle_has_no_estimator_error(index) -> None:
     """The oracle is told the car's true position and predictable velocity: the position and velocity parts vanish,
     and the total is the car's own deviation from constant velocity."""
-    row = _script().one_trial("oracle", Scenario(), 0, index, "sagittal")
+    row = load_script("prediction_error").one_trial("oracle", Scenario(), 0, index, "sagittal")
     pos, vel, car, total = row["normal"]
     assert abs(pos) < 1e-12 and abs(vel) < 1e-12
     assert total == pytest.approx(car, abs=1e-12)
@@ -60,7 +51,7 @@ def test_the_recorder_flies_the_methods_trials(tmp_path) -> None:
 def test_truth_switches_at_the_attitude_stage(index) -> None:
     """``--truth during`` flies the method's own approach (the same entry into the attitude stage: the same
     horizon to the plan's end), ``--truth before`` the oracle's, each up to that entry."""
-    mod = _script()
+    mod = load_script("prediction_error")
     plain = mod.one_trial("ow+tr", Scenario(), 0, index, "sagittal")
     oracle = mod.one_trial("oracle", Scenario(), 0, index, "sagittal")
     during = mod.one_trial("ow+tr", Scenario(), 0, index, "sagittal", truth="during")
@@ -90,7 +81,7 @@ class _Fixed:
 def test_scaled_estimator_is_truth_plus_the_scaled_error() -> None:
     """``--scale k``: position, velocity and yaw rate are truth + k (filter - truth), the normal that blend made
     unit; k = 0 is the truth, k = 1 the filter; a filter that knows nothing yet is passed through."""
-    mod = _script()
+    mod = load_script("prediction_error")
     s70, c70 = np.sin(np.radians(70.0)), np.cos(np.radians(70.0))
     truth = _Fixed([0.0, 5.0, 1.2], [0.0, 3.0, 0.0], [0.0, -s70, c70], 0.0)
     filt = _Fixed([0.04, 5.1, 1.15], [0.1, 2.7, 0.05], [0.05, -s70, c70 + 0.03], 0.02)
@@ -111,6 +102,6 @@ def test_scaled_estimator_is_truth_plus_the_scaled_error() -> None:
 
 def test_scale_zero_has_no_estimator_error() -> None:
     """Told the truth plus 0 x the filter's error, the position and velocity parts at the entry vanish."""
-    row = _script().one_trial("ow+tr", Scenario(), 0, 1, "sagittal", scale=0.0)
+    row = load_script("prediction_error").one_trial("ow+tr", Scenario(), 0, 1, "sagittal", scale=0.0)
     pos, vel, car, total = row["normal"]
     assert abs(pos) < 1e-12 and abs(vel) < 1e-12 and total == pytest.approx(car, abs=1e-12)

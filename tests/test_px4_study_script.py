@@ -2,20 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 
 import pytest
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _main():
-    spec = importlib.util.spec_from_file_location("px4_study", os.path.join(ROOT, "scripts", "px4_study.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main
+from script_module import ROOT, load_script
 
 
 @pytest.mark.parametrize(("option", "wind"), [([], 2.0), (["--wind", "0.5"], 0.5)])
@@ -23,7 +14,7 @@ def test_the_config_files_wind_is_flown_unless_wind_is_given(tmp_path, capsys, o
     out = tmp_path / "c.json"
     argv = ["--plant", "sagittal", "--trials", "1", "--jobs", "1", "--methods", "te+at", "--seed", "0",
             "--config", os.path.join(ROOT, "examples", "sim_headwind_2.toml"), "--json", str(out), *option]
-    assert _main()(argv) == 0
+    assert load_script("px4_study").main(argv) == 0
     data = json.loads(out.read_text())
     assert data["scenario"]["wind"] == data["wind"] == wind
     assert f"Scenario(wind={wind:g})" in capsys.readouterr().out

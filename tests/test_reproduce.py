@@ -5,7 +5,6 @@ The full study (``python scripts/reproduce_paper.py``) is not run here; see docs
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -14,6 +13,7 @@ import sys
 import numpy as np
 import pytest
 from scipy.stats import chi2
+from script_module import load_script
 
 from lodwlib.errors import InvalidInputError
 from lodwlib.sim import METHODS, Scenario, mcnemar, outcomes, run_trials, wilson_interval
@@ -145,11 +145,7 @@ def test_render_only_reproduces_the_markdown(smoke_run) -> None:
     _, out = smoke_run
     before = (out / "results.md").read_text()
     assert render_markdown(read_results(out)) == before
-    spec = importlib.util.spec_from_file_location("reproduce_paper", SCRIPT)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    assert mod.main(["--render-only", "--out", str(out)]) == 0
+    assert load_script("reproduce_paper").main(["--render-only", "--out", str(out)]) == 0
     assert (out / "results.md").read_text() == before
 
 
