@@ -1,16 +1,17 @@
 """How much better than the constant-velocity filter a Kalman filter matched to the simulated car predicts.
 
 Offline (no flight): the realistic world's car (``Scenario()``, or ``--config FILE.toml``'s) is driven
-and detected as in a trial (detections at ``detection_rate``, ``detection_latency`` late, each fused
-when it arrives), and two filters fed the same detections predict the contact point ``H`` ahead
-(default 0.265 s: the mean horizon to the planned contact at the attitude stage's entry,
+and detected as in a trial (the trial's :class:`~lodwlib.sim.sensors.DetectionQueue`: detections at
+``detection_rate``, handed over at the first control period ``detection_latency`` after their
+capture), and three filters fed the same detections predict the contact point ``H`` ahead (default
+0.265 s: the mean horizon to the planned contact at the attitude stage's entry,
 ``scripts/prediction_error.py``) at every control period of ``[t_from, t_to]``; the error of that
 prediction along the surface normal is collected over ``--seeds`` cars:
 
 * ``cv``: the controller's :class:`~lodwlib.estimator.SurfaceEstimator` with the scenario's
   ``kf_accel_std`` (what lodwlib flies);
-* ``matched``: a Kalman filter given the car's own model and its parameters (the best a linear
-  filter can do with these detections): along the direction of travel the position, a cruise speed
+* ``matched``: a Kalman filter given the car's own model and its parameters (what a linear filter
+  knowing the car can do with these detections): along the direction of travel the position, a cruise speed
   (a slow random walk of ``--cruise-walk`` m/s/sqrt(s), to absorb the start's ramp) and the
   Ornstein-Uhlenbeck speed error (``fluct_std``, ``fluct_tau``); vertically the road height and the
   critically damped bump process (``bump_std``, ``bump_tau``); the frame-to-frame jitter as white
@@ -26,7 +27,9 @@ filter's normal error and the ratio of the RMS::
     python scripts/matched_filter.py [--seeds 40] [--config examples/sim_fast_60deg.toml]
 
 Seeds ``i`` of ``[--seed, --seed + --seeds)`` are the cars of :class:`~lodwlib.sim.world.CarWorld` with
-``numpy.random.default_rng([seed, 0])`` (not the trials' streams: a filter comparison, nothing tuned).
+``numpy.random.default_rng([seed, 0])`` (not the trials' streams).  The one setting chosen on results,
+the default ``--cruise-walk`` (the matched filter's best of 0.05-0.5 m/s/sqrt(s), which favours it), was
+chosen on cars 0-9; the default cars (``--seed 1000000``) are fresh.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ from scipy.linalg import expm
 
 from lodwlib.estimator import SurfaceEstimator
 from lodwlib.sim import Scenario
+from lodwlib.sim.sensors import DetectionQueue
 from lodwlib.sim.simconfig import load_sim_config
 from lodwlib.sim.world import CarWorld
 
@@ -139,39 +143,36 @@ def run_car(sc: Scenario, seed: int, horizon: float, t_from: float, t_to: float,
     car = CarWorld(sc, np.random.default_rng([seed, 0]))
     cv = SurfaceEstimator(accel_std=sc.kf_accel_std, position_std=sc.detect_noise / math.sqrt(3.0))
     matched = [MatchedFilter(sc, car.direction, cruise_walk), MatchedFilter(sc, car.direction, cruise_walk, True)]
-    per_step = round(sc.period / sc.dt)
-    every = round(sc.rate / sc.detection_rate)
-    queue: deque = deque()
-    pending: deque = deque()
+    camera = DetectionQueue(sc.detection_rate, sc.dt, sc.steps(sc.detection_latency))  # the trial's camera
+    ahead = sc.steps(horizon)
+    pending: deque = deque()  # (step of the predicted time, predictions)
     errors: list[list[float]] = [[] for _ in FILTERS]
-    t, i = 0.0, 0
-    while t < t_to + horizon + sc.period:
-        if i % per_step == 0:
-            period = i // per_step
-            if period % every == 0:
-                queue.append((t + sc.detection_latency, car.detect(t)))
-            car.redraw()
-            while queue and queue[0][0] <= t + 1e-12:
-                det = queue.popleft()[1]
-                cv.update(det)
-                for m in matched:
-                    m.update(det.time, det.position)
-            if t_from <= t <= t_to and cv.initialized:
-                p_cv = cv.predict(t).state_at(t + horizon)[0]
-                pending.append((t + horizon, [p_cv] + [m.predict(t + horizon, p_cv) for m in matched]))
-        car.advance(sc.dt)
-        t += sc.dt
-        i += 1
-        while pending and pending[0][0] <= t + 1e-12:
-            for e, p in zip(errors, pending.popleft()[1], strict=True):
-                e.append(float((p - car.position) @ car.normal))
+    t, n = 0.0, 0
+    camera.capture(n, t, car.detect)
+    while t < t_to + horizon + sc.period:  # one control period per pass, as run_trial
+        for det in camera.arrived(n):
+            cv.update(det)
+            for m in matched:
+                m.update(det.time, det.position)
+        if t_from <= t <= t_to and cv.initialized:
+            p_cv = cv.predict(t).state_at(t + horizon)[0]
+            pending.append((n + ahead, [p_cv] + [m.predict(t + horizon, p_cv) for m in matched]))
+        car.redraw()
+        for _ in range(sc.substeps):
+            car.advance(sc.dt)
+            t += sc.dt
+            n += 1
+            camera.capture(n, t, car.detect)
+            while pending and pending[0][0] <= n:
+                for e, p in zip(errors, pending.popleft()[1], strict=True):
+                    e.append(float((p - car.position) @ car.normal))
     return errors
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=40)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=1_000_000)
     ap.add_argument("--config", default=None, help="a lodw sim --config TOML file (its scenario)")
     ap.add_argument("--horizon", type=float, default=HORIZON)
     ap.add_argument("--t-from", type=float, default=4.0)
